@@ -1,4 +1,5 @@
 import csv
+import json
 import tomllib
 
 import numpy as np
@@ -50,7 +51,10 @@ def test_run_directory_contents_and_reproducibility(tmp_path):
     np.testing.assert_array_equal(first.results["s"].mean_return, second.results["s"].mean_return)
     assert (first.run_dir / "figures" / "t.png").stat().st_size > 0
     assert (first.run_dir / "figures" / "t.pdf").stat().st_size > 0
-    assert len(list((first.run_dir / "checkpoints").glob("s-rep*.json"))) == 3
+    state = json.loads((first.run_dir / "checkpoints" / "state.json").read_text())
+    assert state["finished"] and [(j["repetition"], j["iteration"], j["done"]) for j in state["jobs"]] == [
+        (r, 4, True) for r in range(3)
+    ]
     assert "| `s` |" in first.summary_path.read_text()
     # config.toml is exactly what ran: loading it gives the same experiment
     assert load_config(first.run_dir / "config.toml") == first.config

@@ -8,7 +8,8 @@ from policysearch.experiments.config import (
     preset_names,
     quick_version,
 )
-from policysearch.experiments.runner import RunResult, SettingResult, load_run, run, run_setting
+from policysearch.experiments.backends import make_backend
+from policysearch.experiments.runner import RunResult, SettingResult, load_run, resume, run
 
 __all__ = [
     "ExperimentConfig",
@@ -21,5 +22,6 @@ __all__ = [
     "preset_names",
     "quick_version",
     "run",
-    "run_setting",
+    "make_backend",
+    "resume",
 ]

@@ -57,24 +57,43 @@ def evaluations_to_target(optimizer: str, options: dict, function: str, dim: int
     return np.inf
 
 
+def table_cells(table: FunctionTable) -> list[tuple[str, str, int]]:
+    """The grid's cells ``(algorithm label, function, dim)``, in table order."""
+    return [
+        (label, function, dim)
+        for function in table.functions
+        for dim in table.dims
+        if not (function == "rosenbrock" and dim < 2)
+        for label in table.algorithms
+    ]
+
+
+def run_cell(table: FunctionTable, cell: tuple[str, str, int]) -> np.ndarray:
+    """Evaluations to target ``(seeds,)`` of one cell; seed ``i`` searches with repetition ``i``'s generator."""
+    label, function, dim = cell
+    spec = table.algorithms[label]
+    return np.array(
+        [
+            evaluations_to_target(spec["optimizer"], spec.get("options", {}), function, dim, table.target,
+                                  table.budget_per_dim * dim, search_rng)
+            for search_rng, _ in repetition_rngs(table.seed, table.seeds)
+        ]
+    )
+
+
+def cell_row(table: FunctionTable, cell: tuple[str, str, int], evaluations) -> dict:
+    label, function, dim = cell
+    return {"algorithm": label, "function": function, "dim": dim, "budget": table.budget_per_dim * dim,
+            "evaluations": np.asarray(evaluations, dtype=float)}
+
+
 def run_function_table(table: FunctionTable, progress=None) -> list[dict]:
     """One row per (algorithm, function, dim): evaluations over seeds and the success count."""
     rows = []
-    for function in table.functions:
-        for dim in table.dims:
-            if function == "rosenbrock" and dim < 2:
-                continue
-            budget = table.budget_per_dim * dim
-            for label, spec in table.algorithms.items():
-                evals = np.array(
-                    [
-                        evaluations_to_target(spec["optimizer"], spec.get("options", {}), function, dim, table.target, budget, search_rng)
-                        for search_rng, _ in repetition_rngs(table.seed, table.seeds)
-                    ]
-                )
-                rows.append({"algorithm": label, "function": function, "dim": dim, "budget": budget, "evaluations": evals})
-                if progress is not None:
-                    progress.update(1)
+    for cell in table_cells(table):
+        rows.append(cell_row(table, cell, run_cell(table, cell)))
+        if progress is not None:
+            progress.update(1)
     return rows
 
 

@@ -80,6 +80,15 @@ def make_optimizer(name: str, options: dict, dim: int, initial_mean, initial_std
     return cls(_vector("initial_mean", initial_mean, dim), _vector("initial_std", initial_std, dim), config_cls(**options))
 
 
+def restore_optimizer(name: str, state: dict, task=None):
+    """An optimizer rebuilt from its ``state_dict()`` (plain JSON data allowed), for resuming."""
+    if name in STEP_LEARNERS:
+        return STEP_LEARNERS[name][0].from_state_dict(state, task.controller)
+    if name not in OPTIMIZERS:
+        raise ValueError(f"unknown optimizer {name!r}; available: {', '.join([*OPTIMIZERS, *STEP_LEARNERS])}")
+    return OPTIMIZERS[name][0].from_state_dict(state)
+
+
 def _vector(name: str, value, dim: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape not in ((), (dim,)):

@@ -51,8 +51,12 @@ def draw_curves(ax, run, figure: Figure, legend_size: float = 8) -> None:
             band_lo = np.where(band_lo > 0, band_lo, np.nan)
         ax.fill_between(x, band_lo, band_hi, color=line.get_color(), alpha=0.2, lw=0)
     if all_negative:
+        costs = [-mean_ci(res.mean_return)[0] for res in curves]
+        shown = np.concatenate([c[np.isfinite(c) & (c > 0)] for c in costs])
+        if shown.size:  # explicit limits: autoscaling a log axis near float max overflows
+            ax.set_ylim(0.5 * shown.min(), min(2.0 * shown.max(), 1e300))
         ax.set_yscale("log")
-        _clip_exploding(ax, [-mean_ci(res.mean_return)[0] for res in curves])
+        _clip_exploding(ax, costs)
         ax.set_ylabel("cost = -average return (log scale)")
     else:
         ax.set_ylabel("average return")
@@ -137,9 +141,6 @@ def _clip_exploding(ax, costs: list[np.ndarray], factor: float = 1e3) -> None:
     when some curves explode past it and others do not; say so on the plot."""
     start = max(float(np.nanmax(c[:1])) for c in costs if np.isfinite(c[:1]).any())
     top = factor * start
-    finite = np.concatenate([c[np.isfinite(c) & (c > 0)] for c in costs])
-    if finite.size:
-        ax.set_ylim(bottom=0.5 * finite.min())
     exploding = [np.nanmax(c) > top for c in costs]
     if any(exploding) and not all(exploding):
         ax.set_ylim(top=top)

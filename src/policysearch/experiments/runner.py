@@ -1,19 +1,35 @@
-"""The experiment loop: settings x repetitions x iterations, streamed to a run directory.
+"""The experiment loop: every repetition of every setting as a job, checkpointed as it goes.
 
 Run directory (design.md)::
 
     runs/<name>-<timestamp>/
-      config.toml      exactly what ran
-      metrics.csv      one row per (setting, repetition, iteration), appended as produced
-      checkpoints/     optimizer + RNG state per finished repetition, written atomically
-      figures/         PNG and PDF
-      summary.md       the table a person reads first
+      config.toml          exactly what ran
+      metrics.csv          one row per (setting, repetition, iteration); appended as produced,
+                           sorted by (setting, repetition, iteration) when the run completes
+      checkpoints/state.json   every job's optimizer + RNG state and the metrics.csv length they
+                           belong to, rewritten atomically (temp file, fsync, rename) per round
+      figures/             PNG and PDF
+      summary.md           the table a person reads first
+
+Jobs advance in lock-step rounds. Samples of all jobs that share a task are evaluated in one
+batch (so 40 repetitions of a 2-sample cart-pole run cost about one batch of 80), and each
+sample's simulation seed comes from (seed, repetition, iteration, sample index), so the numbers
+do not depend on the backend, the number of workers, or on being killed and resumed.
+
+With a remote backend, either whole groups of jobs advance several iterations in a worker
+(``parallel="jobs"``, many jobs) or the main process advances all jobs and the backend splits
+their evaluation batches into chunks (``"evaluations"``, fewer jobs than workers); ``"auto"``
+picks by that rule. Step-based learners (which explore inside the episode) always evaluate in
+whichever process advances them.
 """
 
 from __future__ import annotations
 
 import csv
+import io
 import json
+import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,15 +37,20 @@ import numpy as np
 import tomli_w
 from tqdm import tqdm
 
-from policysearch.errors import NonFiniteError
+from policysearch.errors import NonFiniteError, PolicySearchError
+from policysearch.experiments.backends import EvaluationError, LocalBackend, make_backend
 from policysearch.experiments.config import ExperimentConfig, Setting
+from policysearch.experiments.function_table import cell_row, function_table_markdown, run_cell, table_cells
+from policysearch.experiments.registry import make_optimizer, make_task, restore_optimizer
 from policysearch.experiments.report import write_report
-from policysearch.experiments.function_table import function_table_markdown, run_function_table
-from policysearch.experiments.registry import make_optimizer, make_task
 from policysearch.experiments.rundir import atomic_write, make_run_dir
-from policysearch.experiments.seeding import repetition_rngs
+from policysearch.experiments.seeding import sample_seeds, search_rng
+from policysearch.tasks.base import evaluate_seeded
 
 METRIC_COLUMNS = ("setting", "repetition", "iteration", "episodes", "mean_return", "max_return", "mean_std")
+PARALLEL_MODES = ("auto", "jobs", "evaluations")
+STATE_FILE = "state.json"
+STATE_VERSION = 1
 
 
 @dataclass
@@ -62,12 +83,116 @@ class RunResult:
         return self.run_dir / "summary.md"
 
 
-def _checkpoint(run_dir: Path, setting: Setting, rep: int, optimizer, rng: np.random.Generator, diverged_at: int) -> None:
-    state = {"optimizer": optimizer.state_dict(), "rng": rng.bit_generator.state, "diverged_at": diverged_at}
-    data = json.dumps(state, default=_jsonable, indent=1).encode()
-    atomic_write(run_dir / "checkpoints" / f"{setting.key}-rep{rep:03d}.json", data)
+# ---- jobs ---------------------------------------------------------------------------------------
+_TASK_CACHE: dict[tuple, object] = {}
 
 
+def task_for(setting: Setting):
+    """The setting's task, built once per process and shared by settings with the same spec."""
+    key = (setting.task, json.dumps(setting.task_options, sort_keys=True))
+    if key not in _TASK_CACHE:
+        _TASK_CACHE[key] = make_task(setting.task, setting.task_options)
+    return _TASK_CACHE[key]
+
+
+@dataclass
+class Job:
+    """One repetition of one setting: its optimizer, search generator and progress."""
+
+    setting_index: int
+    repetition: int
+    optimizer: object
+    rng: np.random.Generator
+    iteration: int = 0  # iterations finished
+    episodes: int = 0  # rollouts used
+    diverged_at: int = -1
+    done: bool = False
+    seconds_per_iteration: float | None = None  # measured, to size job segments
+
+
+def new_job(settings, index: int, rep: int) -> Job:
+    s = settings[index]
+    task = task_for(s)
+    opt = make_optimizer(s.optimizer, s.optimizer_options, task.dim, s.initial_mean, s.std(), task)
+    job = Job(index, rep, opt, search_rng(s.seed, rep))
+    _mark_done(job, s)
+    return job
+
+
+def _mark_done(job: Job, setting: Setting) -> None:
+    budget = setting.episodes if setting.episodes is not None else np.inf
+    if job.iteration >= setting.iterations or job.episodes >= budget:
+        job.done = True
+
+
+def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seeded, on_divergence: str = "error"):
+    """Advance unfinished ``jobs`` by up to ``n_iterations`` lock-step iterations, in place.
+
+    ``evaluate(task, thetas, seeds)`` runs the episodic optimizers' samples, one call per task
+    and iteration for all jobs together. Returns metric rows ``(setting index, repetition,
+    iteration, episodes, mean, max, mean std)`` in the order they were produced.
+    """
+    rows = []
+    for _ in range(n_iterations):
+        active = [j for j in jobs if not j.done]
+        if not active:
+            break
+        batches: dict[int, list] = {}
+        for job in active:
+            s = settings[job.setting_index]
+            task = task_for(s)
+            if hasattr(job.optimizer, "iterate"):  # step-based: explores and updates inside the episodes
+                _finish_iteration(job, s, lambda: job.optimizer.iterate(task, job.rng), rows, on_divergence)
+                continue
+            thetas = job.optimizer.ask(job.rng)
+            seeds = sample_seeds(s.seed, job.repetition, job.iteration, thetas.shape[0])
+            batches.setdefault(id(task), [task, []])[1].append((job, thetas, seeds))
+        for task, items in batches.values():
+            returns = evaluate(task, np.concatenate([t for _, t, _ in items]), np.concatenate([z for _, _, z in items]))
+            start = 0
+            for job, thetas, _ in items:
+                mine = returns[start : start + thetas.shape[0]]
+                start += thetas.shape[0]
+
+                def tell(job=job, thetas=thetas, mine=mine):
+                    job.optimizer.tell(thetas, mine)
+                    return mine
+
+                _finish_iteration(job, settings[job.setting_index], tell, rows, on_divergence)
+    return rows
+
+
+def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_divergence: str) -> None:
+    it = job.iteration
+    try:
+        returns = update()
+    except NonFiniteError as exc:
+        if on_divergence == "error":
+            raise NonFiniteError(f"setting {setting.key!r}, repetition {job.repetition}, iteration {it}: {exc}") from None
+        job.diverged_at, job.done = it, True
+        return
+    job.episodes += int(returns.shape[0])
+    job.iteration += 1
+    with np.errstate(over="ignore", invalid="ignore"):
+        rows.append((job.setting_index, job.repetition, it, job.episodes, float(np.mean(returns)),
+                     float(np.max(returns)), float(np.mean(job.optimizer.std))))
+    _mark_done(job, setting)
+
+
+def run_segment(work):
+    """What a worker runs for ``parallel="jobs"``: ``(jobs, rows, seconds)`` after advancing."""
+    jobs, settings, n_iterations, on_divergence = work
+    start = time.perf_counter()
+    rows = advance(jobs, settings, n_iterations, evaluate_seeded, on_divergence)
+    return jobs, rows, time.perf_counter() - start
+
+
+def _run_cell(work):
+    table, cell = work
+    return run_cell(table, cell)
+
+
+# ---- checkpoints --------------------------------------------------------------------------------
 def _jsonable(obj):
     if isinstance(obj, np.ndarray):
         return obj.tolist()
@@ -76,55 +201,79 @@ def _jsonable(obj):
     raise TypeError(f"cannot store {type(obj).__name__} in a checkpoint")
 
 
-def run_setting(setting: Setting, on_divergence: str = "error", writer=None, run_dir: Path | None = None, progress=None):
-    """Run every repetition of one setting; returns a ``SettingResult``."""
-    task = make_task(setting.task, setting.task_options)
-    reps, iters = setting.repetitions, setting.iterations
-    budget = setting.episodes if setting.episodes is not None else np.inf
-    shape = (reps, iters)
-    episodes, mean_ret, max_ret, mean_std = (np.full(shape, np.nan) for _ in range(4))
-    diverged_at = np.full(reps, -1)
-    finals = []
-    for rep, (search_rng, task_rng) in enumerate(repetition_rngs(setting.seed, reps)):
-        opt = make_optimizer(
-            setting.optimizer, setting.optimizer_options, task.dim, setting.initial_mean, setting.std(), task
-        )
-        count = 0
-        for it in range(iters):
-            if count >= budget:
-                if progress is not None:
-                    progress.update(iters - it)
-                break
-            try:
-                if hasattr(opt, "iterate"):  # step-based: explores and updates inside the episodes
-                    returns = opt.iterate(task, search_rng)
-                else:
-                    thetas = opt.ask(search_rng)
-                    returns = task.evaluate(thetas, task_rng)
-                    opt.tell(thetas, returns)
-            except NonFiniteError as exc:
-                if on_divergence == "error":
-                    raise NonFiniteError(f"setting {setting.key!r}, repetition {rep}, iteration {it}: {exc}") from None
-                diverged_at[rep] = it
-                if progress is not None:
-                    progress.update(iters - it)
-                break
-            count += returns.shape[0]
-            with np.errstate(over="ignore", invalid="ignore"):
-                row = (count, float(np.mean(returns)), float(np.max(returns)), float(np.mean(opt.std)))
-            episodes[rep, it], mean_ret[rep, it], max_ret[rep, it], mean_std[rep, it] = row
-            if writer is not None:
-                writer.writerow((setting.key, rep, it) + row)
-            if progress is not None:
-                progress.update(1)
-        finals.append(opt.mean.copy())
-        if run_dir is not None:
-            _checkpoint(run_dir, setting, rep, opt, search_rng, int(diverged_at[rep]))
-    used = max(1, int(np.sum(np.isfinite(episodes).any(axis=0))))  # iterations any repetition ran
-    episodes, mean_ret, max_ret, mean_std = (a[:, :used] for a in (episodes, mean_ret, max_ret, mean_std))
-    return SettingResult(setting, episodes, mean_ret, max_ret, mean_std, diverged_at, finals)
+def _job_state(job: Job, settings) -> dict:
+    return {"setting": settings[job.setting_index].key, "repetition": job.repetition, "iteration": job.iteration,
+            "episodes": job.episodes, "diverged_at": job.diverged_at, "done": job.done,
+            "optimizer": job.optimizer.state_dict(), "rng": job.rng.bit_generator.state}
 
 
+class _Journal:
+    """metrics.csv appended per round, then ``checkpoints/state.json`` naming the bytes it covers.
+
+    A kill at any point leaves either the previous state (whose ``metrics_bytes`` cuts off any
+    row written after it) or the new one; ``state.json`` is never half-written (atomic_write).
+    """
+
+    def __init__(self, run_dir: Path, settings, cells: dict) -> None:
+        self.run_dir, self.settings, self.cells = run_dir, settings, cells
+        self.metrics = open(run_dir / "metrics.csv", "a", newline="")
+        self.writer = csv.writer(self.metrics)
+        self._fragments: dict[tuple[int, int], tuple[tuple, str]] = {}
+
+    def commit(self, jobs: list[Job], rows: list, finished: bool = False) -> None:
+        for index, rep, it, *values in rows:
+            self.writer.writerow((self.settings[index].key, rep, it, *values))
+        self.metrics.flush()
+        os.fsync(self.metrics.fileno())
+        parts = []
+        for job in jobs:
+            key, mark = (job.setting_index, job.repetition), (job.iteration, job.done, job.diverged_at)
+            cached = self._fragments.get(key)
+            if cached is None or cached[0] != mark:  # a job that did not move keeps its text
+                cached = (mark, json.dumps(_job_state(job, self.settings), default=_jsonable))
+                self._fragments[key] = cached
+            parts.append(cached[1])
+        head = json.dumps({"version": STATE_VERSION, "metrics_bytes": self.metrics.tell(), "finished": finished,
+                           "cells": {"|".join(map(str, k)): v for k, v in self.cells.items()}}, default=_jsonable)
+        atomic_write(self.run_dir / "checkpoints" / STATE_FILE, (head[:-1] + ', "jobs": [' + ",\n".join(parts) + "]}").encode())
+
+    def close(self) -> None:
+        self.metrics.close()
+
+
+def _read_state(run_dir: Path) -> dict | None:
+    path = run_dir / "checkpoints" / STATE_FILE
+    if not path.exists():
+        return None
+    fix = f"delete {path} to start the run again from the beginning (metrics.csv is rewritten then)"
+    try:
+        state = json.loads(path.read_text())
+        if state.get("version") != STATE_VERSION or not isinstance(state.get("jobs"), list):
+            raise ValueError(f"unknown checkpoint version {state.get('version')!r}")
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise PolicySearchError(f"checkpoint {path} is corrupted ({exc}); {fix}") from None
+    return state
+
+
+def _restore_jobs(state: dict, config: ExperimentConfig, path: Path) -> list[Job]:
+    index = {s.key: i for i, s in enumerate(config.settings)}
+    jobs = []
+    try:
+        for entry in state["jobs"]:
+            i = index[entry["setting"]]
+            s = config.settings[i]
+            rng = np.random.default_rng()
+            rng.bit_generator.state = entry["rng"]
+            opt = restore_optimizer(s.optimizer, entry["optimizer"], task_for(s))
+            jobs.append(Job(i, int(entry["repetition"]), opt, rng, int(entry["iteration"]), int(entry["episodes"]),
+                            int(entry["diverged_at"]), bool(entry["done"])))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise PolicySearchError(f"checkpoint {path} does not match config.toml ({type(exc).__name__}: {exc}); "
+                                "resume needs the run directory exactly as the run left it") from None
+    return jobs
+
+
+# ---- the loop -----------------------------------------------------------------------------------
 def check_settings(config: ExperimentConfig) -> None:
     """Build every setting's task and optimizer once, so bad options fail before any output."""
     for setting in config.settings:
@@ -135,47 +284,189 @@ def check_settings(config: ExperimentConfig) -> None:
             raise ValueError(f"setting {setting.key!r}: {exc}") from None
 
 
-def run(config: ExperimentConfig, output: str | Path = "runs", show_progress: bool | None = None) -> RunResult:
-    """Run an experiment, writing its run directory as it goes; returns the results."""
+def _backend(backend, workers, ray_address):
+    if backend is None or isinstance(backend, str):
+        return make_backend(backend or "local", workers, ray_address), True
+    return backend, False  # the caller's: not closed here
+
+
+def run(config: ExperimentConfig, output: str | Path = "runs", show_progress: bool | None = None, *,
+        backend="local", workers: int | None = None, ray_address: str | None = None, parallel: str = "auto",
+        segment_seconds: float = 0.5) -> RunResult:
+    """Run an experiment, writing its run directory as it goes; returns the results.
+
+    ``backend``: "local" | "processes" | "ray" or a backend object; ``parallel``: see the module
+    docstring. The numbers are the same for every backend, worker count and mode.
+    """
     check_settings(config)
-    run_dir = make_run_dir(output, config.name)
-    atomic_write(run_dir / "config.toml", tomli_w.dumps(config.to_dict()).encode())
-    total = sum(s.repetitions * s.iterations for s in config.settings)
+    if parallel not in PARALLEL_MODES:
+        raise ValueError(f"parallel must be one of {', '.join(PARALLEL_MODES)}, got {parallel!r}")
+    backend, owned = _backend(backend, workers, ray_address)  # fails (e.g. Ray missing) before any output
+    try:
+        run_dir = make_run_dir(output, config.name)
+        atomic_write(run_dir / "config.toml", tomli_w.dumps(config.to_dict()).encode())
+        atomic_write(run_dir / "metrics.csv", (",".join(METRIC_COLUMNS) + "\r\n").encode())
+        jobs = [new_job(config.settings, i, r) for i, s in enumerate(config.settings) for r in range(s.repetitions)]
+        return _execute(run_dir, config, jobs, {}, backend, parallel, segment_seconds, show_progress)
+    finally:
+        if owned:
+            backend.close()
+
+
+def resume(run_dir: str | Path, show_progress: bool | None = None, *, backend="local", workers: int | None = None,
+           ray_address: str | None = None, parallel: str = "auto", segment_seconds: float = 0.5) -> RunResult:
+    """Continue a run from its last checkpoint; finishes with exactly the numbers of an uninterrupted run.
+
+    Rows of metrics.csv past the checkpoint are cut off (they are recomputed, identically);
+    the backend may differ from the one the run started with.
+    """
+    run_dir = Path(run_dir)
+    config = _read_config(run_dir)
+    check_settings(config)
+    if not (run_dir / "metrics.csv").exists():
+        raise PolicySearchError(f"{run_dir} has no metrics.csv: it is not a run directory written by policysearch")
+    state = _read_state(run_dir)  # before touching anything: a corrupted checkpoint changes nothing
+    path = run_dir / "checkpoints" / STATE_FILE
+    if state is None:
+        jobs, cells, keep = None, {}, 0
+    else:
+        jobs = _restore_jobs(state, config, path)
+        cells = {tuple(_cell_key(k)): v for k, v in state.get("cells", {}).items()}
+        keep = int(state["metrics_bytes"])
+        if (run_dir / "metrics.csv").stat().st_size < keep:
+            raise PolicySearchError(f"metrics.csv in {run_dir} is shorter than checkpoint {path} records; "
+                                    f"delete {path} to start the run again from the beginning")
+    backend, owned = _backend(backend, workers, ray_address)
+    try:
+        for stale in (run_dir / "checkpoints").glob(".*.tmp"):  # an atomic write that a kill interrupted
+            stale.unlink(missing_ok=True)
+        if jobs is None:
+            atomic_write(run_dir / "metrics.csv", (",".join(METRIC_COLUMNS) + "\r\n").encode())
+            jobs = [new_job(config.settings, i, r) for i, s in enumerate(config.settings) for r in range(s.repetitions)]
+        else:
+            with open(run_dir / "metrics.csv", "r+b") as fh:
+                fh.truncate(keep)
+        return _execute(run_dir, config, jobs, cells, backend, parallel, segment_seconds, show_progress)
+    finally:
+        if owned:
+            backend.close()
+
+
+def _cell_key(text: str):
+    label, function, dim = text.rsplit("|", 2)
+    return label, function, int(dim)
+
+
+def _units(jobs, settings) -> int:
+    return sum(settings[j.setting_index].iterations if j.done else j.iteration for j in jobs)
+
+
+def _execute(run_dir, config, jobs, cells, backend, parallel, segment_seconds, show_progress) -> RunResult:
+    settings = config.settings
     table = config.function_table
+    todo = [c for c in table_cells(table) if c not in cells] if table is not None else []
+    total = sum(s.iterations * s.repetitions for s in settings) + (len(table_cells(table)) if table is not None else 0)
+    journal = _Journal(run_dir, settings, cells)
+    remote = not isinstance(backend, LocalBackend)
+    try:
+        _loop(jobs, cells, todo, total, settings, table, config, journal, backend, remote, parallel, segment_seconds, show_progress)
+    except EvaluationError as exc:
+        raise EvaluationError(f"{exc}. The iterations finished before it are saved in {run_dir}; fix the task, "
+                              f"then continue with: policysearch resume {run_dir}") from None
+    finally:
+        journal.close()
+    _sort_metrics(run_dir, settings)
+    result = _result_from_disk(run_dir, config, jobs)
     if table is not None:
-        total += len(table.algorithms) * len(table.functions) * len(table.dims)
-    results: dict[str, SettingResult] = {}
-    table_md = None
-    with open(run_dir / "metrics.csv", "w", newline="") as fh, tqdm(
-        total=total, desc=config.name, unit="it", disable=not show_progress if show_progress is not None else None
-    ) as bar:
-        writer = csv.writer(fh)
-        writer.writerow(METRIC_COLUMNS)
-        for setting in config.settings:
-            bar.set_postfix_str(setting.key)
-            results[setting.key] = run_setting(setting, config.on_divergence, writer, run_dir, bar)
-            fh.flush()
-        if table is not None:
-            bar.set_postfix_str("test functions")
-            table_md = function_table_markdown(table, run_function_table(table, bar))
-            atomic_write(run_dir / "function_table.md", table_md.encode())
-    result = RunResult(run_dir, config, results, function_table=table_md)
+        rows = [cell_row(table, c, cells[c]) for c in table_cells(table)]
+        result.function_table = function_table_markdown(table, rows)
+        atomic_write(run_dir / "function_table.md", result.function_table.encode())
     write_report(result)
     return result
 
 
-def load_run(run_dir: str | Path) -> RunResult:
-    """Rebuild a finished run's results from its directory (config.toml, metrics.csv, checkpoints/)."""
+def _loop(jobs, cells, todo, total, settings, table, config, journal, backend, remote, parallel, segment_seconds,
+          show_progress) -> None:
+    """Rounds until every job and table cell is done, committing each round to the journal."""
+    disable = not show_progress if show_progress is not None else None  # None: a bar only on a TTY
+    with tqdm(total=total, desc=config.name, unit="it", disable=disable) as bar:
+        units = _units(jobs, settings)
+        bar.update(units + len(cells))
+        while any(not j.done for j in jobs):
+            active = [j for j in jobs if not j.done]
+            mode = parallel if parallel != "auto" else ("jobs" if len(active) >= backend.workers else "evaluations")
+            if remote and mode == "jobs":
+                rows = _jobs_round(jobs, active, settings, backend, config.on_divergence, segment_seconds)
+            else:
+                rows = advance(active, settings, 1, backend.evaluate, config.on_divergence)
+            journal.commit(jobs, rows)
+            bar.update(_units(jobs, settings) - units)
+            units = _units(jobs, settings)
+        if todo:
+            bar.set_postfix_str("test functions")
+        per_round = 2 * backend.workers if remote else 1
+        while todo:
+            batch, todo = todo[:per_round], todo[per_round:]
+            for cell, evaluations in zip(batch, backend.map(_run_cell, [(table, c) for c in batch])):
+                cells[cell] = np.asarray(evaluations, dtype=float).tolist()
+            journal.commit(jobs, [])
+            bar.update(len(batch))
+    journal.commit(jobs, [], finished=True)
+
+
+def _jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds) -> list:
+    """One map over groups of jobs, each advancing about ``segment_seconds`` in a worker."""
+    n_groups = min(len(active), 2 * backend.workers)
+    groups = [active[g::n_groups] for g in range(n_groups)]
+    work = []
+    for group in groups:
+        costs = [j.seconds_per_iteration for j in group]
+        if any(c is None for c in costs):
+            n = 1
+        else:
+            n = int(np.clip(segment_seconds / max(sum(costs), 1e-9), 1, 100_000))
+        work.append((group, settings, n, on_divergence))
+    rows = []
+    by_key = {(j.setting_index, j.repetition): k for k, j in enumerate(jobs)}
+    for (group, _, n, _), (advanced, group_rows, seconds) in zip(work, backend.map(run_segment, work)):
+        per_job = seconds / max(n * len(group), 1)
+        for job in advanced:
+            job.seconds_per_iteration = per_job
+            jobs[by_key[(job.setting_index, job.repetition)]] = job
+        rows.extend(group_rows)
+    return rows
+
+
+def _sort_metrics(run_dir: Path, settings) -> None:
+    """Rewrite metrics.csv in (setting, repetition, iteration) order: the same bytes on every backend."""
+    order = {s.key: i for i, s in enumerate(settings)}
+    with open(run_dir / "metrics.csv", newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader)
+        rows = sorted(reader, key=lambda r: (order[r[0]], int(r[1]), int(r[2])))
+    out = io.StringIO()
+    writer = csv.writer(out)
+    writer.writerow(header)
+    writer.writerows(rows)
+    atomic_write(run_dir / "metrics.csv", out.getvalue().encode())
+
+
+def _read_config(run_dir: Path) -> ExperimentConfig:
     import tomllib
 
-    run_dir = Path(run_dir)
     try:
-        config = ExperimentConfig.from_dict(tomllib.loads((run_dir / "config.toml").read_text()))
-        rows = list(csv.DictReader(open(run_dir / "metrics.csv", newline="")))
+        return ExperimentConfig.from_dict(tomllib.loads((run_dir / "config.toml").read_text()))
     except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"{str(run_dir)!r} is not a readable run directory (config.toml, metrics.csv): {exc}") from None
+        raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory (config.toml): {exc}") from None
+
+
+def _result_from_disk(run_dir: Path, config: ExperimentConfig, jobs: list[Job] | None) -> RunResult:
+    try:
+        rows = list(csv.DictReader(open(run_dir / "metrics.csv", newline="")))
+    except OSError as exc:
+        raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory (metrics.csv): {exc}") from None
     results = {}
-    for setting in config.settings:
+    for index, setting in enumerate(config.settings):
         mine = [r for r in rows if r["setting"] == setting.key]
         iters = max((int(r["iteration"]) for r in mine), default=-1) + 1
         arrays = {c: np.full((setting.repetitions, max(iters, 1)), np.nan) for c in METRIC_COLUMNS[3:]}
@@ -183,14 +474,20 @@ def load_run(run_dir: str | Path) -> RunResult:
             for column, values in arrays.items():
                 values[int(r["repetition"]), int(r["iteration"])] = float(r[column])
         diverged_at, finals = np.full(setting.repetitions, -1), []
-        for rep in range(setting.repetitions):
-            path = run_dir / "checkpoints" / f"{setting.key}-rep{rep:03d}.json"
-            if path.exists():
-                state = json.loads(path.read_text())
-                diverged_at[rep] = state.get("diverged_at", -1)
-                finals.append(np.asarray(state["optimizer"].get("mean", state["optimizer"].get("params")), dtype=float))
+        for job in sorted((j for j in jobs or [] if j.setting_index == index), key=lambda j: j.repetition):
+            diverged_at[job.repetition] = job.diverged_at
+            finals.append(np.asarray(job.optimizer.mean, dtype=float).copy())
         results[setting.key] = SettingResult(
             setting, arrays["episodes"], arrays["mean_return"], arrays["max_return"], arrays["mean_std"], diverged_at, finals
         )
     table = (run_dir / "function_table.md").read_text() if (run_dir / "function_table.md").exists() else None
     return RunResult(run_dir, config, results, function_table=table)
+
+
+def load_run(run_dir: str | Path) -> RunResult:
+    """Rebuild a run's results from its directory (config.toml, metrics.csv, checkpoints/state.json)."""
+    run_dir = Path(run_dir)
+    config = _read_config(run_dir)
+    state = _read_state(run_dir)
+    jobs = _restore_jobs(state, config, run_dir / "checkpoints" / STATE_FILE) if state is not None else None
+    return _result_from_disk(run_dir, config, jobs)

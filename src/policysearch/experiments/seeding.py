@@ -1,4 +1,10 @@
-"""Seeds: every repetition's generators come from one base seed."""
+"""Seeds: every repetition's generators, and every sample's simulation seed, from one base seed.
+
+The tree is ``SeedSequence(seed).spawn(R)``: repetition ``r`` is child ``(r,)``; its search
+generator is ``(r, 0)`` and its task seeds are ``(r, 1)``, whose ``i``-th child ``(r, 1, i)``
+gives the seeds of iteration ``i``, one 64-bit word per sample. A sample's seed therefore depends
+on (seed, repetition, iteration, sample index) only, not on which process evaluates it.
+"""
 
 from __future__ import annotations
 
@@ -12,3 +18,13 @@ def repetition_rngs(seed: int, repetitions: int) -> list[tuple[np.random.Generat
         search, task = child.spawn(2)
         out.append((np.random.default_rng(search), np.random.default_rng(task)))
     return out
+
+
+def search_rng(seed: int, repetition: int) -> np.random.Generator:
+    """The optimizer's generator of one repetition: ``repetition_rngs(seed, R)[repetition][0]``."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(repetition, 0)))
+
+
+def sample_seeds(seed: int, repetition: int, iteration: int, n: int) -> np.ndarray:
+    """``(n,)`` uint64 simulation seeds of one iteration's samples (prefix-stable in ``n``)."""
+    return np.random.SeedSequence(seed, spawn_key=(repetition, 1, iteration)).generate_state(n, np.uint64)

@@ -145,17 +145,22 @@ class BallThrow:
         returns = self._return(np.sum(torque**2, axis=(1, 2)), ball[:, -1])
         return ThrowTrajectory(desired, actual, torque, hand, ball, ball_vel, returns)
 
+    deterministic = True  # no simulation randomness: backends need no per-sample seeds
+
     def evaluate(self, thetas: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-        """Returns ``(N,)`` for ``thetas`` ``(N, dim)``; deterministic, so ``rng`` is unused."""
+        """Returns ``(N,)`` for ``thetas`` ``(N, dim)``; deterministic, so ``rng`` is unused.
+        Row-independent: each return is bit-identical whatever batch it is evaluated in."""
         thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
         with np.errstate(over="ignore", invalid="ignore"):
-            # u = u0 + theta G is affine, so sum ||u||^2 is a quadratic form in theta.
+            # u = u0 + theta G is affine, so sum ||u||^2 is a quadratic form in theta. einsum, not
+            # BLAS: gemm's blocking changes with N, and each row's return must not depend on its
+            # batch (backends split batches into chunks and promise bit-identical returns).
             torque_sq = (
-                np.sum((thetas @ self._torque_gram) * thetas, axis=1)
-                + thetas @ self._torque_cross
+                np.sum(np.einsum("ni,ij->nj", thetas, self._torque_gram) * thetas, axis=1)
+                + np.einsum("ni,i->n", thetas, self._torque_cross)
                 + self._torque_const
             )
-            state = self._release_offset + thetas @ self._release_gain  # (N, 4) at step release + 1
+            state = self._release_offset + np.einsum("ni,ij->nj", thetas, self._release_gain)  # (N, 4) at release + 1
             pos, vel = self.forward_kinematics(state[:, 0::2], state[:, 1::2])
             flight_steps = self.n_steps - (self.release_step + 2)
             ball_final = self._ball_in_flight(pos, vel, [flight_steps])[:, 0]

@@ -36,6 +36,7 @@ import numpy as np
 
 from policysearch._validation import as_batch, check_int, check_positive
 from policysearch.primitives.controllers import LinearController
+from policysearch.tasks.base import check_seeds
 
 ENV_ID = "policysearch/CartPoleBalance-v0"
 STATE_DIM = 4
@@ -276,6 +277,16 @@ class CartPoleBalance:
         controller = self.controller
         return _rollout(lambda obs, t: controller(thetas, obs), thetas.shape[0], rng, self.config, None, record=False)
 
+    def evaluate_seeded(self, thetas: np.ndarray, seeds) -> np.ndarray:
+        """Returns ``(N,)``; episode ``i`` starts from ``initial_states(default_rng(seeds[i]), 1)``,
+        the state ``CartPoleBalanceEnv.reset(seed=seeds[i])`` starts from, so its return depends on
+        its row alone (the backends' chunks give bit-identical numbers)."""
+        thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
+        seeds = check_seeds(seeds, thetas.shape[0])
+        initial = np.concatenate([initial_states(np.random.default_rng(int(s)), 1, self.config) for s in seeds])
+        controller = self.controller
+        return _rollout(lambda obs, t: controller(thetas, obs), thetas.shape[0], None, self.config, initial, record=False)
+
     def run(self, policy: Callable, n_episodes: int, rng: np.random.Generator, initial=None) -> Episodes:
         """``simulate`` with this task's config (for step-based learners)."""
         return simulate(policy, n_episodes, rng, self.config, initial)
@@ -399,7 +410,12 @@ class GymEpisodicTask:
     def evaluate(self, thetas: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Returns ``(N,)``, one seeded episode per row of ``thetas (N, dim)``."""
         thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
-        seeds = rng.integers(0, 2**31, size=thetas.shape[0])
+        return self.evaluate_seeded(thetas, rng.integers(0, 2**31, size=thetas.shape[0]))
+
+    def evaluate_seeded(self, thetas: np.ndarray, seeds) -> np.ndarray:
+        """Returns ``(N,)``; episode ``i`` runs from ``env.reset(seed=seeds[i])``."""
+        thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
+        seeds = check_seeds(seeds, thetas.shape[0])
         return np.array([self.episode_return(theta, int(seed)) for theta, seed in zip(thetas, seeds)])
 
     def close(self) -> None:

@@ -15,6 +15,7 @@ class TestFunction:
 
     __test__ = False  # not a pytest test class
     name = "function"
+    deterministic = True  # no simulation randomness: backends need no per-sample seeds
 
     def __init__(self, dim: int = 10) -> None:
         if not isinstance(dim, (int, np.integer)) or dim < 1:
@@ -53,7 +54,7 @@ class Ellipsoid(TestFunction):
 
     def cost(self, x):
         scales = 1e6 ** (np.arange(self.dim) / max(self.dim - 1, 1))
-        return x**2 @ scales
+        return np.einsum("ni,i->n", x**2, scales)  # row-independent, unlike gemv
 
 
 class Rosenbrock(TestFunction):
