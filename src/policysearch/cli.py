@@ -40,6 +40,15 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _add_backend_flags(parser) -> None:
+    from policysearch.experiments.backends import BACKENDS
+
+    group = parser.add_argument_group("where rollouts run (the numbers are the same on every backend)")
+    group.add_argument("--backend", choices=BACKENDS, default="local", help="local (default, in-process), processes (a local pool) or ray")
+    group.add_argument("--workers", type=_positive_int, help="worker processes (default: the machine's cores; ray: the cluster's CPUs)")
+    group.add_argument("--ray-address", metavar="HOST:PORT", help="join this Ray cluster instead of starting a local one (--backend ray)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from policysearch.experiments.config import preset_names
     from policysearch.experiments.registry import OPTIMIZERS, STEP_LEARNERS, TASKS
@@ -57,6 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--seed", type=int, help="override the base seed of every setting")
     rep.add_argument("--quick", action="store_true", help="a small run: 3 repetitions and seeds, dimensions <= 10")
     rep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_backend_flags(rep)
 
     run = sub.add_parser("run", help="run one experiment from flags", description="Run one setting, e.g. policysearch run --baseline mean --learning-rate 0.4", epilog=EPILOG)
     run.add_argument("--config", help="a TOML file in the preset format (other flags are then ignored)")
@@ -80,6 +90,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--on-divergence", choices=["error", "stop"], default="error", help="stop a diverged repetition instead of failing (default: error)")
     run.add_argument("--output", default="runs", help="parent folder of the run directory (default: runs)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_backend_flags(run)
+
+    res = sub.add_parser("resume", help="continue an interrupted run from its last checkpoint",
+                         description="Continue a run directory from checkpoints/state.json; the finished run equals an uninterrupted one exactly.", epilog=EPILOG)
+    res.add_argument("run_dir", help="a run directory written by reproduce or run")
+    res.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_backend_flags(res)
 
     report = sub.add_parser("report", help="redraw the figures and summary.md of a run directory", description="Rebuild figures/ and summary.md from a run directory's config.toml, metrics.csv and checkpoints/.")
     report.add_argument("run_dir", help="a run directory written by reproduce or run")
@@ -150,17 +167,25 @@ def main(argv: list[str] | None = None) -> int:
             result = load_run(args.run_dir)
             write_report(result)
         else:
-            if args.command == "reproduce":
-                config = load_preset(args.preset)
-                config = _override(quick_version(config) if args.quick else config, args)
+            where = {"backend": args.backend, "workers": args.workers, "ray_address": args.ray_address,
+                     "show_progress": False if args.no_progress else None}
+            if args.command == "resume":
+                from policysearch.experiments import resume
+
+                result = resume(args.run_dir, **where)
             else:
-                config = _config_from_flags(args)
-            result = run(config, args.output, show_progress=False if args.no_progress else None)
+                if args.command == "reproduce":
+                    config = load_preset(args.preset)
+                    config = _override(quick_version(config) if args.quick else config, args)
+                else:
+                    config = _config_from_flags(args)
+                result = run(config, args.output, **where)
     except (PolicySearchError, ValueError, OSError) as exc:
         print(f"policysearch: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("policysearch: interrupted; what finished is in the run directory's metrics.csv", file=sys.stderr)
+        print("policysearch: interrupted; every finished iteration is saved: continue with "
+              "'policysearch resume RUN_DIR'", file=sys.stderr)
         return 130
     print(f"summary: {result.summary_path}")
     for path in result.figures:

@@ -252,9 +252,10 @@ class RayBackend(_RemoteBackend):
         ray = _import_ray()
         self._ray = ray
         self._owns_cluster = False
+        if address:
+            check_reachable(address)
         if not ray.is_initialized():
             if address:
-                check_reachable(address)
                 ray.init(address=address, logging_level="ERROR", log_to_driver=False)
             else:
                 ray.init(num_cpus=self.workers, include_dashboard=False, logging_level="ERROR", log_to_driver=False)

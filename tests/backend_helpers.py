@@ -1,0 +1,35 @@
+"""Tasks that misbehave on purpose, importable by worker processes (spawn and Ray)."""
+
+import os
+import signal
+from pathlib import Path
+
+from policysearch.tasks.cartpole import CartPoleBalance
+
+
+class DyingTask(CartPoleBalance):
+    """The cart-pole, except that the first ``deaths`` evaluations kill their own worker process."""
+
+    def __init__(self, marker_dir, deaths=1, **options):
+        super().__init__(**options)
+        self.marker_dir, self.deaths = str(marker_dir), deaths
+
+    def evaluate_seeded(self, thetas, seeds):
+        died = len(list(Path(self.marker_dir).glob("death-*")))
+        if died < self.deaths:
+            Path(self.marker_dir, f"death-{died}-{os.getpid()}").touch()
+            os.kill(os.getpid(), signal.SIGKILL)
+        return super().evaluate_seeded(thetas, seeds)
+
+    def __repr__(self):
+        return "DyingTask()"
+
+
+class BrokenTask(CartPoleBalance):
+    """Raises on every evaluation, as a task with a bug would."""
+
+    def evaluate_seeded(self, thetas, seeds):
+        raise ValueError("the simulator lost its mesh")
+
+    def __repr__(self):
+        return "BrokenTask()"

@@ -1,0 +1,140 @@
+"""Checkpoint and resume: SIGKILL at random points, resume, and end with exactly the numbers of
+an uninterrupted run; half-written files never break a resume; a corrupted checkpoint is named."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import tomli_w
+
+from policysearch.cli import main
+from policysearch.experiments import ExperimentConfig, Setting, load_run, resume, run
+
+SETTINGS = (
+    Setting(key="pg", task="ball-throw", initial_std=5.0, iterations=300, repetitions=3,
+            optimizer_options={"learning_rate": 0.4, "baseline": "mean", "n_samples": 20}),
+    Setting(key="pgpe", task="cart-pole", optimizer="pgpe", initial_std=1.0, iterations=60, repetitions=3, seed=2),
+    Setting(key="reinforce", task="cart-pole", optimizer="reinforce", initial_std=1.0, iterations=12, repetitions=2,
+            optimizer_options={"n_episodes": 10}),
+    Setting(key="cmaes", task="ball-throw", optimizer="cmaes", initial_std=5.0, iterations=150, repetitions=2),
+)
+CONFIG = ExperimentConfig(name="killme", settings=SETTINGS)
+
+
+def state_jobs(run_dir):
+    return json.loads((run_dir / "checkpoints" / "state.json").read_text())["jobs"]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    start = time.perf_counter()
+    result = run(CONFIG, tmp_path_factory.mktemp("reference"), show_progress=False)
+    return result, time.perf_counter() - start
+
+
+def cli(*args):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "policysearch.cli", *args, "--no-progress"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def test_sigkill_at_random_points_then_resume_equals_an_uninterrupted_run(reference, tmp_path):
+    ref, seconds = reference
+    config_file = tmp_path / "killme.toml"
+    config_file.write_text(tomli_w.dumps(CONFIG.to_dict()))
+    out = tmp_path / "runs"
+    rng = np.random.default_rng(12345)
+    kills, attempts = 0, 0
+    while kills < 6:
+        attempts += 1
+        assert attempts < 30, "the run kept finishing before it could be killed"
+        dirs = list(out.glob("killme-*")) if out.exists() else []
+        if dirs and not (dirs[0] / "config.toml").exists():  # killed before anything was computed
+            for d in dirs:
+                subprocess.run(["rm", "-rf", str(d)], check=True)
+            dirs = []
+        proc = cli("resume", str(dirs[0])) if dirs else cli("run", "--config", str(config_file), "--output", str(out))
+        time.sleep(1.0 + rng.uniform(0.0, seconds))  # ~1 s of interpreter start-up, then anywhere in the run
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+            kills += 1
+        proc.wait()
+        assert proc.returncode in (0, -signal.SIGKILL), proc.stderr.read().decode()
+    (run_dir,) = out.glob("killme-*")
+    state = json.loads((run_dir / "checkpoints" / "state.json").read_text())
+    if not state["finished"]:
+        assert main(["resume", str(run_dir), "--no-progress"]) == 0
+    assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
+    assert state_jobs(run_dir) == state_jobs(ref.run_dir)  # optimizer + RNG states, bit for bit
+    assert not list((run_dir / "checkpoints").glob(".*.tmp"))
+
+
+def interrupted_copy(ref, tmp_path, settings_done=0.4):
+    """A run directory as a kill would leave it: a mid-run checkpoint and extra metric rows past it."""
+    import shutil
+
+    partial = run(ExperimentConfig(name="killme", settings=tuple(
+        replace(s, iterations=max(1, int(s.iterations * settings_done))) for s in SETTINGS
+    )), tmp_path / "partial", show_progress=False)
+    run_dir = tmp_path / "victim"
+    shutil.copytree(ref.run_dir, run_dir)
+    # the checkpoint of a shorter run is a mid-run checkpoint of this one, once 'done' is cleared
+    state = json.loads((partial.run_dir / "checkpoints" / "state.json").read_text())
+    for job in state["jobs"]:
+        job["done"] = False
+    state["finished"] = False
+    rows = (partial.run_dir / "metrics.csv").read_bytes()
+    state["metrics_bytes"] = len(rows)
+    (run_dir / "checkpoints" / "state.json").write_text(json.dumps(state))
+    (run_dir / "metrics.csv").write_bytes(rows + b"pg,0,119,2400,-17.2,-3.0,5.0\r\npgpe,1,2")  # rows past it, one cut
+    return run_dir
+
+
+def test_rows_past_the_checkpoint_and_stale_temp_files_do_not_break_a_resume(reference, tmp_path):
+    ref, _ = reference
+    run_dir = interrupted_copy(ref, tmp_path)
+    (run_dir / "checkpoints" / ".state.json.k2l3.tmp").write_bytes(b'{"version": 1, "jobs": [')  # a write cut short
+    result = resume(run_dir, show_progress=False, backend="processes", workers=2)  # another backend is fine too
+    assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
+    assert state_jobs(run_dir) == state_jobs(ref.run_dir)
+    assert not list((run_dir / "checkpoints").glob(".*.tmp"))
+    np.testing.assert_array_equal(result.results["pg"].mean_return, ref.results["pg"].mean_return)
+    # a finished run resumes to itself, and load_run reads what it left
+    resume(run_dir, show_progress=False)
+    assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
+    loaded = load_run(run_dir)
+    np.testing.assert_array_equal(loaded.results["cmaes"].max_return, ref.results["cmaes"].max_return)
+    np.testing.assert_array_equal(loaded.results["pgpe"].final_means[2], ref.results["pgpe"].final_means[2])
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "short-metrics", "wrong-setting"])
+def test_a_damaged_checkpoint_is_named_and_nothing_is_touched(reference, tmp_path, capsys, damage):
+    ref, _ = reference
+    run_dir = interrupted_copy(ref, tmp_path)
+    path = run_dir / "checkpoints" / "state.json"
+    if damage == "garbage":
+        path.write_bytes(b"\x00\x17not json")
+    elif damage == "truncated":
+        path.write_bytes(path.read_bytes()[:200])
+    elif damage == "short-metrics":
+        (run_dir / "metrics.csv").write_bytes((run_dir / "metrics.csv").read_bytes()[:100])
+    else:
+        path.write_text(path.read_text().replace('"setting": "pgpe"', '"setting": "renamed"'))
+    before = {p.name: p.read_bytes() for p in (run_dir / "checkpoints").iterdir()}, (run_dir / "metrics.csv").read_bytes()
+    assert main(["resume", str(run_dir), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("policysearch: error:") and err.count("\n") == 1
+    assert str(path) in err and ("delete" in err or "exactly as the run left it" in err)
+    after = {p.name: p.read_bytes() for p in (run_dir / "checkpoints").iterdir()}, (run_dir / "metrics.csv").read_bytes()
+    assert after == before
+
+
+def test_resume_of_something_that_is_not_a_run_directory(tmp_path, capsys):
+    assert main(["resume", str(tmp_path), "--no-progress"]) == 2
+    assert "is not a readable run directory" in capsys.readouterr().err
