@@ -14,7 +14,15 @@ from policysearch.cli import main
 from policysearch.errors import PolicySearchError
 from policysearch.experiments import ExperimentConfig, Setting, run
 from policysearch.experiments import registry
-from policysearch.experiments.backends import EvaluationError, LocalBackend, ProcessBackend, RayBackend, make_backend, plan_chunks
+from policysearch.experiments.backends import (
+    EvaluationError,
+    LocalBackend,
+    ProcessBackend,
+    RayBackend,
+    fit_cost,
+    make_backend,
+    plan_chunks,
+)
 from policysearch.experiments.seeding import repetition_rngs, sample_seeds, search_rng
 from policysearch.primitives.controllers import LinearController
 from policysearch.tasks.ball_throw import BallThrow
@@ -82,18 +90,30 @@ def test_tasks_without_seeded_evaluation_fall_back_to_one_generator_per_row():
         evaluate_seeded(Noisy(), thetas, seeds[:3])
 
 
-@given(n=st.integers(1, 5000), cost=st.one_of(st.none(), st.floats(1e-7, 1.0)), workers=st.integers(1, 8))
-def test_plan_chunks_covers_the_batch_with_chunks_of_about_the_target_work(n, cost, workers):
-    chunks = plan_chunks(n, cost, workers, chunk_seconds=0.1)
+@given(n=st.integers(1, 5000), fixed=st.floats(0.0, 0.5), per_sample=st.floats(1e-7, 1.0), workers=st.integers(1, 8))
+def test_plan_chunks_covers_the_batch_with_chunks_worth_the_target(n, fixed, per_sample, workers):
+    target = 0.1
+    chunks = plan_chunks(n, (fixed, per_sample), workers, chunk_seconds=target)
     assert chunks[0][0] == 0 and chunks[-1][1] == n
     assert all(a < b for a, b in chunks) and all(b == c for (_, b), (c, _) in zip(chunks[:-1], chunks[1:]))
-    if cost is None:
-        assert len(chunks) == min(workers, n)
-    elif n * cost >= 2 * 0.1 * workers:  # plenty of work: every chunk carries >= ~0.1 s and all workers are busy
-        assert len(chunks) % workers == 0 or len(chunks) == n
-        assert min(b - a for a, b in chunks) * cost >= 0.1 / 2
-    elif n * cost < 0.1:
+    smallest = min(b - a for a, b in chunks)
+    if len(chunks) > 1:  # split only into chunks that carry the target's worth of work
+        assert fixed + per_sample * smallest >= target * (smallest / (smallest + 1))  # rounding: +-1 sample
+        assert len(chunks) * fixed <= 0.1 * (per_sample * n + workers * fixed) + 1e-12
+    if len(chunks) > workers:
+        assert len(chunks) % workers == 0  # whole rounds: the workers finish together
+    if fixed == 0 and per_sample * n >= 2 * target * workers and n >= workers:
+        assert len(chunks) >= workers  # enough work: every worker gets some
+    if fixed + per_sample * n < target:
         assert len(chunks) == 1  # not worth splitting
+
+
+def test_first_batches_split_per_worker_and_vectorised_tasks_stay_in_big_chunks():
+    assert [b - a for a, b in plan_chunks(10, None, 3, 0.1)] == [3, 4, 3]
+    # the batched cart-pole: 0.17 s per chunk whatever its size, 1 ms per episode on top
+    assert len(plan_chunks(128, (0.17, 0.001), 2, 0.1)) == 1
+    assert fit_cost([64, 32, 32], [0.234, 0.202, 0.202]) == pytest.approx((0.17, 0.001))
+    assert fit_cost([10, 10], [0.5, 0.7]) == (0.0, pytest.approx(0.06))
 
 
 # ---- process pool -------------------------------------------------------------------------------
@@ -105,12 +125,13 @@ def pool():
 
 
 def test_process_pool_returns_what_local_evaluation_returns(pool):
-    task = CartPoleBalance()
-    thetas, seeds = cartpole_thetas(61), sample_seeds(0, 1, 2, 61)
-    local = LocalBackend().evaluate(task, thetas, seeds)
+    # one episode at a time: the cost is linear in the batch, so tiny chunk targets mean many chunks
+    task = GymEpisodicTask("policysearch/CartPoleBalance-v0", LinearController(4, 1, bias=False))
+    thetas, seeds = cartpole_thetas(16), sample_seeds(0, 1, 2, 16)
+    local = CartPoleBalance().evaluate_seeded(thetas, seeds)
     first = pool.evaluate(task, thetas, seeds)  # unknown cost: one chunk per worker
     second = pool.evaluate(task, thetas, seeds)  # measured cost: many small chunks
-    assert len(plan_chunks(61, pool._cost[id(task)], 2, 1e-4)) > 2
+    assert len(plan_chunks(16, pool.cost(task), 2, 1e-4)) > 2
     assert np.array_equal(first, local) and np.array_equal(second, local)
 
 
@@ -245,3 +266,15 @@ def test_an_unreachable_ray_address_fails_fast_with_what_to_do(tmp_path, capsys)
         make_backend("processes", ray_address="127.0.0.1:1")
     with pytest.raises(ValueError, match="unknown backend 'gpu'"):
         make_backend("gpu")
+
+
+def test_function_table_cells_run_on_the_pool_with_the_local_numbers(tmp_path):
+    from policysearch.experiments.function_table import FunctionTable
+
+    table = FunctionTable(algorithms={"xNES": {"optimizer": "xnes"}, "CMA-ES": {"optimizer": "cmaes"}},
+                          functions=("sphere", "rosenbrock"), dims=(2, 3), seeds=2, target=1e-6)
+    config = ExperimentConfig(name="table", settings=(), function_table=table)
+    local = run(config, tmp_path / "local", show_progress=False)
+    pooled = run(config, tmp_path / "pool", show_progress=False, backend="processes", workers=2)
+    assert pooled.function_table == local.function_table
+    assert local.function_table.count("(2/2)") == 8  # every cell solved, so the comparison is not vacuous

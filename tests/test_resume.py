@@ -138,3 +138,21 @@ def test_a_damaged_checkpoint_is_named_and_nothing_is_touched(reference, tmp_pat
 def test_resume_of_something_that_is_not_a_run_directory(tmp_path, capsys):
     assert main(["resume", str(tmp_path), "--no-progress"]) == 2
     assert "is not a readable run directory" in capsys.readouterr().err
+
+
+def test_ctrl_c_names_the_command_that_continues_the_run(reference, tmp_path):
+    ref, seconds = reference
+    config_file = tmp_path / "killme.toml"
+    config_file.write_text(tomli_w.dumps(CONFIG.to_dict()))
+    proc = cli("run", "--config", str(config_file), "--output", str(tmp_path / "runs"))
+    deadline = time.time() + 60
+    while not list((tmp_path / "runs").glob("killme-*/checkpoints/state.json")):  # wait for the first round
+        assert time.time() < deadline and proc.poll() is None
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    (run_dir,) = (tmp_path / "runs").glob("killme-*")
+    assert proc.returncode == 130
+    assert f"continue with 'policysearch resume {run_dir}'" in err.decode()
+    assert main(["resume", str(run_dir), "--no-progress"]) == 0
+    assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()

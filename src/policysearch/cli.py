@@ -30,6 +30,16 @@ def _key_values(pairs: list[str], flag: str) -> dict:
     return out
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {value}")
+    return value
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -47,6 +57,8 @@ def _add_backend_flags(parser) -> None:
     group.add_argument("--backend", choices=BACKENDS, default="local", help="local (default, in-process), processes (a local pool) or ray")
     group.add_argument("--workers", type=_positive_int, help="worker processes (default: the machine's cores; ray: the cluster's CPUs)")
     group.add_argument("--ray-address", metavar="HOST:PORT", help="join this Ray cluster instead of starting a local one (--backend ray)")
+    group.add_argument("--chunk-seconds", type=_positive_float, default=0.1, metavar="S",
+                       help="work per remote call when a batch is split (default 0.1; ~0.3 on a cluster)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -168,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
             write_report(result)
         else:
             where = {"backend": args.backend, "workers": args.workers, "ray_address": args.ray_address,
-                     "show_progress": False if args.no_progress else None}
+                     "chunk_seconds": args.chunk_seconds, "show_progress": False if args.no_progress else None}
             if args.command == "resume":
                 from policysearch.experiments import resume
 
@@ -183,9 +195,10 @@ def main(argv: list[str] | None = None) -> int:
     except (PolicySearchError, ValueError, OSError) as exc:
         print(f"policysearch: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("policysearch: interrupted; every finished iteration is saved: continue with "
-              "'policysearch resume RUN_DIR'", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        where = getattr(exc, "run_dir", "RUN_DIR")
+        print(f"policysearch: interrupted; every finished round is saved: continue with 'policysearch resume {where}'",
+              file=sys.stderr)
         return 130
     print(f"summary: {result.summary_path}")
     for path in result.figures:

@@ -5,8 +5,8 @@ Every backend offers the design's ``evaluate(task, thetas, seeds) -> returns (N,
 Row ``i`` of a batch depends only on ``thetas[i]`` and ``seeds[i]`` (``evaluate_seeded``), so
 however a backend splits a batch, the numbers are the same bit for bit.
 
-Remote backends split a batch into chunks that each carry about ``chunk_seconds`` of work (the
-cost per sample is measured on the previous batches of the same task), retry a chunk whose
+Remote backends split a batch into chunks that each carry at least ``chunk_seconds`` of work
+(a chunk's cost, fixed + per sample, is fitted on the previous chunks of the same task), retry a chunk whose
 worker died (``max_retries``), and raise ``EvaluationError`` naming the task and the samples
 when a chunk keeps failing or the task raises.
 """
@@ -70,24 +70,43 @@ def call_in_worker(fn: Callable, item):
 
 
 # ---- chunking -----------------------------------------------------------------------------------
-def plan_chunks(n: int, seconds_per_sample: float | None, workers: int, chunk_seconds: float) -> list[tuple[int, int]]:
-    """``[(start, stop), ...]`` covering ``range(n)``: chunks of about ``chunk_seconds`` of work.
+def plan_chunks(n: int, cost: tuple[float, float] | None, workers: int, chunk_seconds: float) -> list[tuple[int, int]]:
+    """``[(start, stop), ...]`` covering ``range(n)``, each chunk worth at least ``chunk_seconds``.
 
-    Unknown cost (first batch of a task): one chunk per worker. A batch worth less than one
-    chunk stays one call; a large one gets a multiple of ``workers`` chunks so they finish
-    together.
+    ``cost = (fixed, per_sample)``: a chunk of m samples takes ``fixed + per_sample * m``
+    seconds (``fixed`` is large for a vectorised simulator whose time is per-step overhead).
+    None (first batch of a task): one chunk per worker. Otherwise a multiple of ``workers``
+    chunks, as many as keep each chunk >= ``chunk_seconds`` and the repeated fixed cost within
+    10% of the batch's work; a batch worth less than ``workers`` chunks gets fewer.
     """
     if n <= 0:
         return []
-    if seconds_per_sample is None:
+    if cost is None:
         count = workers
     else:
-        count = max(1, int(n * seconds_per_sample / chunk_seconds))
-        if count > workers:
-            count = workers * math.ceil(count / workers)
+        fixed, per_sample = max(cost[0], 0.0), max(cost[1], 0.0)
+        work = per_sample * n
+        limits = [float(n)]
+        if chunk_seconds > fixed:
+            limits.append(work / (chunk_seconds - fixed))  # chunk >= chunk_seconds
+        if fixed > 0:
+            limits.append(0.1 * (work + workers * fixed) / fixed)  # fixed costs <= 10% of the work
+        most = min(limits)
+        count = workers * int(most // workers) if most >= workers else int(most)
+        count = max(1, count)
     count = min(count, n)
     edges = np.linspace(0, n, count + 1).round().astype(int)
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def fit_cost(sizes, seconds) -> tuple[float, float]:
+    """``(fixed, per_sample) >= 0`` by least squares on chunk timings; per sample only if one size."""
+    m, t = np.asarray(sizes, dtype=float), np.asarray(seconds, dtype=float)
+    if np.ptp(m) > 0:
+        per_sample, fixed = np.polyfit(m, t, 1)
+        if fixed >= 0 and per_sample >= 0:
+            return float(fixed), float(per_sample)
+    return 0.0, float(t.sum() / m.sum())
 
 
 class LocalBackend:
@@ -123,7 +142,7 @@ class _RemoteBackend:
             raise ValueError(f"max_retries must be an integer >= 0, got {max_retries!r}")
         self.workers = workers or os.cpu_count() or 1
         self.chunk_seconds, self.max_retries = float(chunk_seconds), max_retries
-        self._cost: dict[int, float] = {}  # id(task) -> seconds per sample (running estimate)
+        self._timings: dict[int, list] = {}  # id(task) -> recent (chunk size, seconds)
         self._tasks: dict[int, object] = {}  # keeps the tasks alive so their ids stay unique
 
     def evaluate(self, task, thetas, seeds):
@@ -132,13 +151,17 @@ class _RemoteBackend:
             raise ValueError(f"thetas must have shape (N, dim), got {thetas.shape}")
         seeds = check_seeds(seeds, thetas.shape[0])
         self._tasks[id(task)] = task
-        chunks = plan_chunks(thetas.shape[0], self._cost.get(id(task)), self.workers, self.chunk_seconds)
+        chunks = plan_chunks(thetas.shape[0], self.cost(task), self.workers, self.chunk_seconds)
         results = self._run_chunks(task, [(thetas[a:b], seeds[a:b]) for a, b in chunks], chunks)
-        seconds = sum(r[1] for r in results)
-        per_sample = seconds / max(thetas.shape[0], 1)
-        old = self._cost.get(id(task))
-        self._cost[id(task)] = per_sample if old is None else 0.5 * (old + per_sample)
+        timings = self._timings.setdefault(id(task), [])
+        timings.extend((b - a, r[1]) for (a, b), r in zip(chunks, results))
+        del timings[:-64]  # the task's recent behaviour
         return np.concatenate([r[0] for r in results]) if results else np.zeros(0)
+
+    def cost(self, task) -> tuple[float, float] | None:
+        """``(fixed, per_sample)`` seconds of a chunk of this task, fitted on its recent chunks."""
+        timings = self._timings.get(id(task))
+        return fit_cost(*zip(*timings)) if timings else None
 
     def _failure(self, task, chunk: tuple[int, int], n: int, why: str) -> EvaluationError:
         a, b = chunk

@@ -83,6 +83,14 @@ class RunResult:
         return self.run_dir / "summary.md"
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run; ``run_dir`` holds every round finished before it."""
+
+    def __init__(self, run_dir: Path) -> None:
+        super().__init__(str(run_dir))
+        self.run_dir = run_dir
+
+
 # ---- jobs ---------------------------------------------------------------------------------------
 _TASK_CACHE: dict[tuple, object] = {}
 
@@ -284,15 +292,15 @@ def check_settings(config: ExperimentConfig) -> None:
             raise ValueError(f"setting {setting.key!r}: {exc}") from None
 
 
-def _backend(backend, workers, ray_address):
+def _backend(backend, workers, ray_address, chunk_seconds):
     if backend is None or isinstance(backend, str):
-        return make_backend(backend or "local", workers, ray_address), True
+        return make_backend(backend or "local", workers, ray_address, chunk_seconds), True
     return backend, False  # the caller's: not closed here
 
 
 def run(config: ExperimentConfig, output: str | Path = "runs", show_progress: bool | None = None, *,
         backend="local", workers: int | None = None, ray_address: str | None = None, parallel: str = "auto",
-        segment_seconds: float = 0.5) -> RunResult:
+        chunk_seconds: float = 0.1, segment_seconds: float = 0.5) -> RunResult:
     """Run an experiment, writing its run directory as it goes; returns the results.
 
     ``backend``: "local" | "processes" | "ray" or a backend object; ``parallel``: see the module
@@ -301,7 +309,7 @@ def run(config: ExperimentConfig, output: str | Path = "runs", show_progress: bo
     check_settings(config)
     if parallel not in PARALLEL_MODES:
         raise ValueError(f"parallel must be one of {', '.join(PARALLEL_MODES)}, got {parallel!r}")
-    backend, owned = _backend(backend, workers, ray_address)  # fails (e.g. Ray missing) before any output
+    backend, owned = _backend(backend, workers, ray_address, chunk_seconds)  # fails (e.g. Ray missing) before any output
     try:
         run_dir = make_run_dir(output, config.name)
         atomic_write(run_dir / "config.toml", tomli_w.dumps(config.to_dict()).encode())
@@ -314,7 +322,8 @@ def run(config: ExperimentConfig, output: str | Path = "runs", show_progress: bo
 
 
 def resume(run_dir: str | Path, show_progress: bool | None = None, *, backend="local", workers: int | None = None,
-           ray_address: str | None = None, parallel: str = "auto", segment_seconds: float = 0.5) -> RunResult:
+           ray_address: str | None = None, parallel: str = "auto", chunk_seconds: float = 0.1,
+           segment_seconds: float = 0.5) -> RunResult:
     """Continue a run from its last checkpoint; finishes with exactly the numbers of an uninterrupted run.
 
     Rows of metrics.csv past the checkpoint are cut off (they are recomputed, identically);
@@ -336,7 +345,7 @@ def resume(run_dir: str | Path, show_progress: bool | None = None, *, backend="l
         if (run_dir / "metrics.csv").stat().st_size < keep:
             raise PolicySearchError(f"metrics.csv in {run_dir} is shorter than checkpoint {path} records; "
                                     f"delete {path} to start the run again from the beginning")
-    backend, owned = _backend(backend, workers, ray_address)
+    backend, owned = _backend(backend, workers, ray_address, chunk_seconds)
     try:
         for stale in (run_dir / "checkpoints").glob(".*.tmp"):  # an atomic write that a kill interrupted
             stale.unlink(missing_ok=True)
@@ -373,6 +382,8 @@ def _execute(run_dir, config, jobs, cells, backend, parallel, segment_seconds, s
     except EvaluationError as exc:
         raise EvaluationError(f"{exc}. The iterations finished before it are saved in {run_dir}; fix the task, "
                               f"then continue with: policysearch resume {run_dir}") from None
+    except KeyboardInterrupt:
+        raise RunInterrupted(run_dir) from None
     finally:
         journal.close()
     _sort_metrics(run_dir, settings)
@@ -415,9 +426,21 @@ def _loop(jobs, cells, todo, total, settings, table, config, journal, backend, r
 
 
 def _jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds) -> list:
-    """One map over groups of jobs, each advancing about ``segment_seconds`` in a worker."""
-    n_groups = min(len(active), 2 * backend.workers)
-    groups = [active[g::n_groups] for g in range(n_groups)]
+    """One map over one group of jobs per worker, each advancing about ``segment_seconds``.
+
+    Episodic jobs are dealt in contiguous blocks of (task, setting, repetition), so each
+    worker evaluates its share of a task's jobs as one batch (a vectorised simulator costs
+    about the same for 20 episodes as for 80); step-based jobs, each its own rollout, are
+    dealt round-robin.
+    """
+    n_groups = min(len(active), backend.workers)
+    episodic = sorted((j for j in active if not hasattr(j.optimizer, "iterate")),
+                      key=lambda j: (settings[j.setting_index].task, json.dumps(settings[j.setting_index].task_options,
+                                     sort_keys=True), j.setting_index, j.repetition))
+    step_based = [j for j in active if hasattr(j.optimizer, "iterate")]
+    edges = np.linspace(0, len(episodic), n_groups + 1).round().astype(int)
+    groups = [episodic[edges[g]:edges[g + 1]] + step_based[g::n_groups] for g in range(n_groups)]
+    groups = [g for g in groups if g]
     work = []
     for group in groups:
         costs = [j.seconds_per_iteration for j in group]
