@@ -265,3 +265,17 @@ def test_report_is_rebuilt_identically_from_the_run_directory(tmp_path, capsys):
     assert result.summary_path.read_text() == before
     assert main(["report", str(tmp_path / "missing")]) == 2
     assert "not a readable run directory" in capsys.readouterr().err
+
+
+def test_one_progress_bar_whose_total_learns_the_rollout_budget(tmp_path, capsys):
+    config = ExperimentConfig(name="bar", settings=(
+        Setting(key="fixed", initial_std=5.0, iterations=6, repetitions=2, optimizer_options={"n_samples": 10}),
+        Setting(key="budget", task="cart-pole", optimizer="xnes", initial_std=0.5, iterations=100_000, repetitions=2,
+                episodes=40),
+    ))
+    result = run(config, tmp_path, show_progress=True)
+    err = capsys.readouterr().err
+    rows = sum(1 for _ in open(result.run_dir / "metrics.csv")) - 1
+    last = err.replace("\r", "\n").strip().splitlines()[-1]
+    assert last.startswith("bar: 100%") and f" {rows}/{rows} " in last  # budgeted: 5 iterations of 8, not 100,000
+    assert {line.split(":")[0] for line in err.replace("\r", "\n").splitlines() if line.strip()} == {"bar"}

@@ -28,6 +28,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -366,19 +367,30 @@ def _cell_key(text: str):
     return label, function, int(dim)
 
 
-def _units(jobs, settings) -> int:
-    return sum(settings[j.setting_index].iterations if j.done else j.iteration for j in jobs)
+def _expected_iterations(job: Job, setting: Setting) -> int:
+    """Iterations the job will run: its setting's, or fewer when a rollout budget ends it first."""
+    if job.done:
+        return job.iteration if job.diverged_at < 0 else setting.iterations  # a divergence counts as the rest
+    if setting.episodes is None or job.iteration == 0:
+        return setting.iterations
+    per_iteration = job.episodes / job.iteration
+    return min(setting.iterations, job.iteration + math.ceil((setting.episodes - job.episodes) / per_iteration))
+
+
+def _progress(jobs, settings) -> tuple[int, int]:
+    """(iterations done, iterations expected) over all jobs, for the one progress bar."""
+    done = sum(settings[j.setting_index].iterations if j.diverged_at >= 0 else j.iteration for j in jobs)
+    return done, sum(_expected_iterations(j, settings[j.setting_index]) for j in jobs)
 
 
 def _execute(run_dir, config, jobs, cells, backend, parallel, segment_seconds, show_progress) -> RunResult:
     settings = config.settings
     table = config.function_table
     todo = [c for c in table_cells(table) if c not in cells] if table is not None else []
-    total = sum(s.iterations * s.repetitions for s in settings) + (len(table_cells(table)) if table is not None else 0)
     journal = _Journal(run_dir, settings, cells)
     remote = not isinstance(backend, LocalBackend)
     try:
-        _loop(jobs, cells, todo, total, settings, table, config, journal, backend, remote, parallel, segment_seconds, show_progress)
+        _loop(jobs, cells, todo, settings, table, config, journal, backend, remote, parallel, segment_seconds, show_progress)
     except EvaluationError as exc:
         raise EvaluationError(f"{exc}. The iterations finished before it are saved in {run_dir}; fix the task, "
                               f"then continue with: policysearch resume {run_dir}") from None
@@ -396,13 +408,19 @@ def _execute(run_dir, config, jobs, cells, backend, parallel, segment_seconds, s
     return result
 
 
-def _loop(jobs, cells, todo, total, settings, table, config, journal, backend, remote, parallel, segment_seconds,
+def _loop(jobs, cells, todo, settings, table, config, journal, backend, remote, parallel, segment_seconds,
           show_progress) -> None:
     """Rounds until every job and table cell is done, committing each round to the journal."""
     disable = not show_progress if show_progress is not None else None  # None: a bar only on a TTY
-    with tqdm(total=total, desc=config.name, unit="it", disable=disable) as bar:
-        units = _units(jobs, settings)
-        bar.update(units + len(cells))
+    n_cells = len(table_cells(table)) if table is not None else 0
+
+    def show(bar) -> None:  # rollout budgets make the total known only once batch sizes are
+        done, expected = _progress(jobs, settings)
+        bar.total, bar.n = expected + n_cells, done + len(cells)
+        bar.refresh()
+
+    with tqdm(total=_progress(jobs, settings)[1] + n_cells, desc=config.name, unit="it", disable=disable) as bar:
+        show(bar)
         while any(not j.done for j in jobs):
             active = [j for j in jobs if not j.done]
             mode = parallel if parallel != "auto" else ("jobs" if len(active) >= backend.workers else "evaluations")
@@ -411,8 +429,7 @@ def _loop(jobs, cells, todo, total, settings, table, config, journal, backend, r
             else:
                 rows = advance(active, settings, 1, backend.evaluate, config.on_divergence)
             journal.commit(jobs, rows)
-            bar.update(_units(jobs, settings) - units)
-            units = _units(jobs, settings)
+            show(bar)
         if todo:
             bar.set_postfix_str("test functions")
         per_round = 2 * backend.workers if remote else 1
@@ -421,7 +438,7 @@ def _loop(jobs, cells, todo, total, settings, table, config, journal, backend, r
             for cell, evaluations in zip(batch, backend.map(_run_cell, [(table, c) for c in batch])):
                 cells[cell] = np.asarray(evaluations, dtype=float).tolist()
             journal.commit(jobs, [])
-            bar.update(len(batch))
+            show(bar)
     journal.commit(jobs, [], finished=True)
 
 
