@@ -214,7 +214,9 @@ class ProcessBackend(_RemoteBackend):
                 self.close()  # a broken pool cannot be reused
                 attempts += 1
                 if attempts > self.max_retries:
-                    raise describe(pending[0], f"a worker process died {attempts} times (killed or out of memory)")
+                    raise describe(pending[0], f"a worker process died {attempts} times (killed, out of memory, or "
+                                               "failed to start: a script that starts a run must guard it with "
+                                               "if __name__ == '__main__':)")
         return results
 
     def _run_chunks(self, task, pieces, chunks):
