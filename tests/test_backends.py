@@ -16,7 +16,6 @@ from policysearch.experiments import ExperimentConfig, Setting, run
 from policysearch.experiments import registry
 from policysearch.experiments.backends import (
     EvaluationError,
-    LocalBackend,
     ProcessBackend,
     RayBackend,
     fit_cost,

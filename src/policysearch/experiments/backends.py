@@ -13,7 +13,6 @@ when a chunk keeps failing or the task raises.
 
 from __future__ import annotations
 
-import math
 import os
 import socket
 import time

@@ -40,7 +40,7 @@ from tqdm import tqdm
 
 from policysearch.errors import NonFiniteError, PolicySearchError
 from policysearch.experiments.backends import EvaluationError, LocalBackend, make_backend
-from policysearch.experiments.config import ExperimentConfig, Setting
+from policysearch.experiments.config import ExperimentConfig, Setting, load_config
 from policysearch.experiments.function_table import cell_row, function_table_markdown, run_cell, table_cells
 from policysearch.experiments.registry import make_optimizer, make_task, restore_optimizer
 from policysearch.experiments.report import write_report
@@ -495,7 +495,7 @@ def _read_config(run_dir: Path) -> ExperimentConfig:
     import tomllib
 
     try:
-        return ExperimentConfig.from_dict(tomllib.loads((run_dir / "config.toml").read_text()))
+        return load_config(run_dir / "config.toml")
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory (config.toml): {exc}") from None
 
