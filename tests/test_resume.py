@@ -48,31 +48,40 @@ def test_sigkill_at_random_points_then_resume_equals_an_uninterrupted_run(refere
     ref, seconds = reference
     config_file = tmp_path / "killme.toml"
     config_file.write_text(tomli_w.dumps(CONFIG.to_dict()))
-    out = tmp_path / "runs"
     rng = np.random.default_rng(12345)
-    kills, attempts = 0, 0
-    while kills < 6:
+    kills, lives, attempts = 0, 0, 0
+
+    def check(run_dir):
+        assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
+        assert state_jobs(run_dir) == state_jobs(ref.run_dir)  # optimizer + RNG states, bit for bit
+        assert not list((run_dir / "checkpoints").glob(".*.tmp"))
+
+    out = tmp_path / "life0"
+    while True:
         attempts += 1
-        assert attempts < 30, "the run kept finishing before it could be killed"
+        assert attempts < 60, f"only {kills} kills landed mid-run"
         dirs = list(out.glob("killme-*")) if out.exists() else []
-        if dirs and not (dirs[0] / "config.toml").exists():  # killed before anything was computed
-            for d in dirs:
-                subprocess.run(["rm", "-rf", str(d)], check=True)
+        if dirs and not (dirs[0] / "config.toml").exists():  # killed before anything was written
+            subprocess.run(["rm", "-rf", str(out)], check=True)
             dirs = []
+        state_path = dirs[0] / "checkpoints" / "state.json" if dirs else None
+        if state_path is not None and state_path.exists() and json.loads(state_path.read_text())["finished"]:
+            # every iteration is done (a kill may still have cut the sorting or the report): finish, compare
+            assert main(["resume", str(dirs[0]), "--no-progress"]) == 0
+            check(dirs[0])
+            if kills >= 6:
+                break
+            lives += 1
+            out = tmp_path / f"life{lives}"
+            continue
         proc = cli("resume", str(dirs[0])) if dirs else cli("run", "--config", str(config_file), "--output", str(out))
-        time.sleep(1.0 + rng.uniform(0.0, seconds))  # ~1 s of interpreter start-up, then anywhere in the run
+        time.sleep(rng.uniform(0.5, 1.0 + seconds))  # start-up is ~1 s, then anywhere in the run
         if proc.poll() is None:
             proc.send_signal(signal.SIGKILL)
-            kills += 1
+            kills += bool(list(out.glob("killme-*/config.toml")))  # count the kills that hit a run directory
         proc.wait()
         assert proc.returncode in (0, -signal.SIGKILL), proc.stderr.read().decode()
-    (run_dir,) = out.glob("killme-*")
-    state = json.loads((run_dir / "checkpoints" / "state.json").read_text())
-    if not state["finished"]:
-        assert main(["resume", str(run_dir), "--no-progress"]) == 0
-    assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
-    assert state_jobs(run_dir) == state_jobs(ref.run_dir)  # optimizer + RNG states, bit for bit
-    assert not list((run_dir / "checkpoints").glob(".*.tmp"))
+    assert kills >= 6
 
 
 def interrupted_copy(ref, tmp_path, settings_done=0.4):
