@@ -22,7 +22,7 @@ from policysearch.experiments.backends import (
     make_backend,
     plan_chunks,
 )
-from policysearch.experiments.seeding import repetition_rngs, sample_seeds, search_rng
+from policysearch.experiments.seeding import sample_seeds, search_rng
 from policysearch.primitives.controllers import LinearController
 from policysearch.tasks.ball_throw import BallThrow
 from policysearch.tasks.base import evaluate_seeded
@@ -42,7 +42,8 @@ def test_sample_seeds_follow_the_spawn_tree():
     assert len(set(keys.values())) == 9  # every (repetition, iteration) gets its own seeds
     assert not np.array_equal(sample_seeds(3, 1, 7, 5), sample_seeds(4, 1, 7, 5))
     # the search generator is the one the repetition tree has always given (hw5 numbers unchanged)
-    assert np.array_equal(search_rng(5, 2).random(4), repetition_rngs(5, 3)[2][0].random(4))
+    tree = np.random.SeedSequence(5).spawn(3)[2].spawn(2)[0]  # what the first release's runner used
+    assert np.array_equal(search_rng(5, 2).random(4), np.random.default_rng(tree).random(4))
 
 
 TASK_CASES = {

@@ -22,7 +22,7 @@ from typing import Protocol
 import numpy as np
 
 from policysearch.errors import PolicySearchError
-from policysearch.tasks.base import check_seeds, evaluate_seeded
+from policysearch.tasks.base import check_batch, evaluate_seeded
 
 BACKENDS = ("local", "processes", "ray")
 
@@ -145,13 +145,16 @@ class _RemoteBackend:
         self._tasks: dict[int, object] = {}  # keeps the tasks alive so their ids stay unique
 
     def evaluate(self, task, thetas, seeds):
-        thetas = np.asarray(thetas, dtype=float)
-        if thetas.ndim != 2:
-            raise ValueError(f"thetas must have shape (N, dim), got {thetas.shape}")
-        seeds = check_seeds(seeds, thetas.shape[0])
+        thetas, seeds = check_batch(thetas, seeds)
         self._tasks[id(task)] = task
-        chunks = plan_chunks(thetas.shape[0], self.cost(task), self.workers, self.chunk_seconds)
-        results = self._run_chunks(task, [(thetas[a:b], seeds[a:b]) for a, b in chunks], chunks)
+        n = thetas.shape[0]
+        chunks = plan_chunks(n, self.cost(task), self.workers, self.chunk_seconds)
+
+        def failure(i: int, why: str) -> EvaluationError:
+            a, b = chunks[i]
+            return EvaluationError(f"evaluating {task!r} failed on samples {a}-{b - 1} of a batch of {n}: {why}")
+
+        results = self._run_chunks(task, [(thetas[a:b], seeds[a:b]) for a, b in chunks], failure)
         timings = self._timings.setdefault(id(task), [])
         timings.extend((b - a, r[1]) for (a, b), r in zip(chunks, results))
         del timings[:-64]  # the task's recent behaviour
@@ -162,9 +165,11 @@ class _RemoteBackend:
         timings = self._timings.get(id(task))
         return fit_cost(*zip(*timings)) if timings else None
 
-    def _failure(self, task, chunk: tuple[int, int], n: int, why: str) -> EvaluationError:
-        a, b = chunk
-        return EvaluationError(f"evaluating {task!r} failed on samples {a}-{b - 1} of a batch of {n}: {why}")
+    def map(self, fn, items):
+        def failure(i: int, why: str) -> EvaluationError:
+            return EvaluationError(f"work item {i} of {len(items)} failed: {why}")
+
+        return self._run_items(fn, items, failure)
 
 
 # ---- processes ----------------------------------------------------------------------------------
@@ -189,7 +194,7 @@ class ProcessBackend(_RemoteBackend):
             self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
         return self._pool
 
-    def _submit_all(self, fn, args_list, describe):
+    def _submit_all(self, fn, args_list, failure):
         """Run ``fn(*args)`` for each, retrying the ones whose worker died; ordered results."""
         from concurrent.futures.process import BrokenProcessPool
 
@@ -207,25 +212,22 @@ class ProcessBackend(_RemoteBackend):
                     broken.append(i)
                 except Exception as exc:  # the task itself raised: deterministic, not retried
                     self.close()
-                    raise describe(i, f"{type(exc).__name__}: {exc}") from None
+                    raise failure(i, f"{type(exc).__name__}: {exc}") from None
             pending = broken
             if pending:
                 self.close()  # a broken pool cannot be reused
                 attempts += 1
                 if attempts > self.max_retries:
-                    raise describe(pending[0], f"a worker process died {attempts} times (killed, out of memory, or "
+                    raise failure(pending[0], f"a worker process died {attempts} times (killed, out of memory, or "
                                                "failed to start: a script that starts a run must guard it with "
                                                "if __name__ == '__main__':)")
         return results
 
-    def _run_chunks(self, task, pieces, chunks):
-        n = chunks[-1][1] if chunks else 0
-        return self._submit_all(evaluate_chunk, [(task, t, s) for t, s in pieces],
-                                lambda i, why: self._failure(task, chunks[i], n, why))
+    def _run_chunks(self, task, pieces, failure):
+        return self._submit_all(evaluate_chunk, [(task, t, s) for t, s in pieces], failure)
 
-    def map(self, fn, items):
-        return self._submit_all(call_in_worker, [(fn, item) for item in items],
-                                lambda i, why: EvaluationError(f"work item {i} of {len(items)} failed: {why}"))
+    def _run_items(self, fn, items, failure):
+        return self._submit_all(call_in_worker, [(fn, item) for item in items], failure)
 
     def close(self) -> None:
         if self._pool is not None:
@@ -291,7 +293,7 @@ class RayBackend(_RemoteBackend):
         self._call_remote = ray.remote(call_in_worker).options(**options)
         self._refs: dict[int, object] = {}  # id(task) -> object-store reference, shipped once
 
-    def _gather(self, refs, describe):
+    def _gather(self, refs, failure):
         ray = self._ray
         results = []
         for i, ref in enumerate(refs):
@@ -299,22 +301,19 @@ class RayBackend(_RemoteBackend):
                 results.append(ray.get(ref))
             except ray.exceptions.RayTaskError as exc:
                 cause = exc.cause if getattr(exc, "cause", None) is not None else exc
-                raise describe(i, f"{type(cause).__name__}: {cause}") from None
+                raise failure(i, f"{type(cause).__name__}: {cause}") from None
             except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError, ray.exceptions.RayError) as exc:
-                raise describe(i, f"the worker died {self.max_retries + 1} times ({type(exc).__name__})") from None
+                raise failure(i, f"the worker died {self.max_retries + 1} times ({type(exc).__name__})") from None
         return results
 
-    def _run_chunks(self, task, pieces, chunks):
+    def _run_chunks(self, task, pieces, failure):
         ref = self._refs.get(id(task))
         if ref is None:
             ref = self._refs[id(task)] = self._ray.put(task)
-        n = chunks[-1][1] if chunks else 0
-        refs = [self._evaluate_remote.remote(ref, t, s) for t, s in pieces]
-        return self._gather(refs, lambda i, why: self._failure(task, chunks[i], n, why))
+        return self._gather([self._evaluate_remote.remote(ref, t, s) for t, s in pieces], failure)
 
-    def map(self, fn, items):
-        refs = [self._call_remote.remote(fn, item) for item in items]
-        return self._gather(refs, lambda i, why: EvaluationError(f"work item {i} of {len(items)} failed: {why}"))
+    def _run_items(self, fn, items, failure):
+        return self._gather([self._call_remote.remote(fn, item) for item in items], failure)
 
     def close(self) -> None:
         if self._owns_cluster and self._ray.is_initialized():

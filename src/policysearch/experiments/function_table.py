@@ -8,7 +8,7 @@ import numpy as np
 
 from policysearch.errors import NonFiniteError
 from policysearch.experiments.registry import make_optimizer
-from policysearch.experiments.seeding import repetition_rngs
+from policysearch.experiments.seeding import search_rng
 from policysearch.tasks.functions import FUNCTIONS
 
 # Start points and initial std per function (spec algorithms.md §3.3, §4.5, §5).
@@ -75,8 +75,8 @@ def run_cell(table: FunctionTable, cell: tuple[str, str, int]) -> np.ndarray:
     return np.array(
         [
             evaluations_to_target(spec["optimizer"], spec.get("options", {}), function, dim, table.target,
-                                  table.budget_per_dim * dim, search_rng)
-            for search_rng, _ in repetition_rngs(table.seed, table.seeds)
+                                  table.budget_per_dim * dim, search_rng(table.seed, i))
+            for i in range(table.seeds)
         ]
     )
 
@@ -85,16 +85,6 @@ def cell_row(table: FunctionTable, cell: tuple[str, str, int], evaluations) -> d
     label, function, dim = cell
     return {"algorithm": label, "function": function, "dim": dim, "budget": table.budget_per_dim * dim,
             "evaluations": np.asarray(evaluations, dtype=float)}
-
-
-def run_function_table(table: FunctionTable, progress=None) -> list[dict]:
-    """One row per (algorithm, function, dim): evaluations over seeds and the success count."""
-    rows = []
-    for cell in table_cells(table):
-        rows.append(cell_row(table, cell, run_cell(table, cell)))
-        if progress is not None:
-            progress.update(1)
-    return rows
 
 
 def function_table_markdown(table: FunctionTable, rows: list[dict]) -> str:

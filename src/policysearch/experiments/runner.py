@@ -96,9 +96,14 @@ class RunInterrupted(KeyboardInterrupt):
 _TASK_CACHE: dict[tuple, object] = {}
 
 
+def task_key(setting: Setting) -> tuple[str, str]:
+    """Settings with equal keys share one task object (and so one evaluation batch)."""
+    return setting.task, json.dumps(setting.task_options, sort_keys=True)
+
+
 def task_for(setting: Setting):
     """The setting's task, built once per process and shared by settings with the same spec."""
-    key = (setting.task, json.dumps(setting.task_options, sort_keys=True))
+    key = task_key(setting)
     if key not in _TASK_CACHE:
         _TASK_CACHE[key] = make_task(setting.task, setting.task_options)
     return _TASK_CACHE[key]
@@ -314,9 +319,7 @@ def run(config: ExperimentConfig, output: str | Path = "runs", show_progress: bo
     try:
         run_dir = make_run_dir(output, config.name)
         atomic_write(run_dir / "config.toml", tomli_w.dumps(config.to_dict()).encode())
-        atomic_write(run_dir / "metrics.csv", (",".join(METRIC_COLUMNS) + "\r\n").encode())
-        jobs = [new_job(config.settings, i, r) for i, s in enumerate(config.settings) for r in range(s.repetitions)]
-        return _execute(run_dir, config, jobs, {}, backend, parallel, segment_seconds, show_progress)
+        return _execute(run_dir, config, _fresh_start(run_dir, config), {}, backend, parallel, segment_seconds, show_progress)
     finally:
         if owned:
             backend.close()
@@ -351,8 +354,7 @@ def resume(run_dir: str | Path, show_progress: bool | None = None, *, backend="l
         for stale in (run_dir / "checkpoints").glob(".*.tmp"):  # an atomic write that a kill interrupted
             stale.unlink(missing_ok=True)
         if jobs is None:
-            atomic_write(run_dir / "metrics.csv", (",".join(METRIC_COLUMNS) + "\r\n").encode())
-            jobs = [new_job(config.settings, i, r) for i, s in enumerate(config.settings) for r in range(s.repetitions)]
+            jobs = _fresh_start(run_dir, config)
         else:
             with open(run_dir / "metrics.csv", "r+b") as fh:
                 fh.truncate(keep)
@@ -360,6 +362,12 @@ def resume(run_dir: str | Path, show_progress: bool | None = None, *, backend="l
     finally:
         if owned:
             backend.close()
+
+
+def _fresh_start(run_dir: Path, config: ExperimentConfig) -> list[Job]:
+    """A header-only metrics.csv and every job at iteration 0."""
+    atomic_write(run_dir / "metrics.csv", (",".join(METRIC_COLUMNS) + "\r\n").encode())
+    return [new_job(config.settings, i, r) for i, s in enumerate(config.settings) for r in range(s.repetitions)]
 
 
 def _cell_key(text: str):
@@ -452,8 +460,7 @@ def _jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds)
     """
     n_groups = min(len(active), backend.workers)
     episodic = sorted((j for j in active if not hasattr(j.optimizer, "iterate")),
-                      key=lambda j: (settings[j.setting_index].task, json.dumps(settings[j.setting_index].task_options,
-                                     sort_keys=True), j.setting_index, j.repetition))
+                      key=lambda j: (task_key(settings[j.setting_index]), j.setting_index, j.repetition))
     step_based = [j for j in active if hasattr(j.optimizer, "iterate")]
     edges = np.linspace(0, len(episodic), n_groups + 1).round().astype(int)
     groups = [episodic[edges[g]:edges[g + 1]] + step_based[g::n_groups] for g in range(n_groups)]

@@ -11,17 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 
-def repetition_rngs(seed: int, repetitions: int) -> list[tuple[np.random.Generator, np.random.Generator]]:
-    """(search, task) generators for each repetition, from ``SeedSequence(seed).spawn(R)``."""
-    out = []
-    for child in np.random.SeedSequence(seed).spawn(repetitions):
-        search, task = child.spawn(2)
-        out.append((np.random.default_rng(search), np.random.default_rng(task)))
-    return out
-
-
 def search_rng(seed: int, repetition: int) -> np.random.Generator:
-    """The optimizer's generator of one repetition: ``repetition_rngs(seed, R)[repetition][0]``."""
+    """The optimizer's generator of one repetition: child ``(repetition, 0)`` of ``SeedSequence(seed)``."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(repetition, 0)))
 
 

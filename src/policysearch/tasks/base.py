@@ -31,6 +31,14 @@ def check_seeds(seeds, n: int) -> np.ndarray:
     return arr
 
 
+def check_batch(thetas, seeds) -> tuple[np.ndarray, np.ndarray]:
+    """``thetas (N, dim)`` as floats and ``seeds (N,)``, or ValueError naming the expected shape."""
+    thetas = np.asarray(thetas, dtype=float)
+    if thetas.ndim != 2:
+        raise ValueError(f"thetas must have shape (N, dim), got {thetas.shape}")
+    return thetas, check_seeds(seeds, thetas.shape[0])
+
+
 def evaluate_seeded(task, thetas: np.ndarray, seeds) -> np.ndarray:
     """Returns ``(N,)`` where row ``i`` depends only on ``thetas[i]`` and ``seeds[i]``.
 
@@ -40,10 +48,7 @@ def evaluate_seeded(task, thetas: np.ndarray, seeds) -> np.ndarray:
     otherwise one ``evaluate(thetas[i:i+1], default_rng(seeds[i]))`` per row (correct, but a
     loop over N: give your task an ``evaluate_seeded`` to keep it batched).
     """
-    thetas = np.asarray(thetas, dtype=float)
-    if thetas.ndim != 2:
-        raise ValueError(f"thetas must have shape (N, dim), got {thetas.shape}")
-    seeds = check_seeds(seeds, thetas.shape[0])
+    thetas, seeds = check_batch(thetas, seeds)
     if hasattr(task, "evaluate_seeded"):
         returns = task.evaluate_seeded(thetas, seeds)
     elif getattr(task, "deterministic", False):
