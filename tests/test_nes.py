@@ -190,22 +190,6 @@ def test_invalid_start(cls):
 
 
 @pytest.mark.parametrize("cls", [XNES, SNES])
-def test_tell_checks(cls):
-    opt = cls(np.zeros(3), 1.0, population_size=4)
-    with pytest.raises(ValueError, match="before ask"):
-        opt.tell(np.zeros((4, 3)), np.zeros(4))
-    thetas = opt.ask(np.random.default_rng(0))
-    with pytest.raises(ValueError, match=r"\(4, 3\)"):
-        opt.tell(thetas[:2], np.zeros(2))
-    with pytest.raises(ValueError, match="differ"):
-        opt.tell(thetas + 1.0, np.zeros(4))
-    with pytest.raises(ValueError, match=r"\(4,\)"):
-        opt.tell(thetas, np.zeros(3))
-    with pytest.raises(NonFiniteError, match="penalty"):
-        opt.tell(thetas, np.array([0.0, np.nan, 1.0, 2.0]))
-
-
-@pytest.mark.parametrize("cls", [XNES, SNES])
 def test_penalty_option_replaces_nonfinite_returns(cls):
     opt = cls(np.ones(3), 1.0, population_size=4, nonfinite="penalty", penalty=-100.0)
     reference = cls(np.ones(3), 1.0, population_size=4)

@@ -66,13 +66,20 @@ def test_improves_the_sphere(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_tell_rejects_what_was_not_asked(name):
     opt = make_optimizer(name, {}, DIM, 0.0, 1.0)
+    with pytest.raises(ValueError, match="before ask"):
+        opt.tell(np.zeros((4, DIM)), np.zeros(4))
     thetas = opt.ask(np.random.default_rng(2))
-    with pytest.raises(ValueError, match="ask"):
+    n = thetas.shape[0]
+    with pytest.raises(ValueError, match=rf"\({n}, {DIM}\)"):  # twice the batch: works for every batch size
+        opt.tell(np.vstack([thetas, thetas]), np.zeros(2 * n))
+    with pytest.raises(ValueError, match="differ"):
         opt.tell(thetas + 1.0, _sphere(thetas))
-    with pytest.raises(ValueError, match=r"\(%d,\)" % thetas.shape[0]):
-        opt.tell(thetas, np.zeros(thetas.shape[0] + 1))
+    with pytest.raises(ValueError, match=r"\(%d,\)" % n):
+        opt.tell(thetas, np.zeros(n + 1))
     with pytest.raises(NonFiniteError, match="penalty"):
-        opt.tell(thetas, np.full(thetas.shape[0], np.nan))
+        opt.tell(thetas, np.full(n, np.nan))
+    with pytest.raises(NonFiniteError, match="penalty"):  # a single NaN among finite returns
+        opt.tell(thetas, np.r_[np.zeros(n - 1), np.nan])
 
 
 @settings(max_examples=25, deadline=None)

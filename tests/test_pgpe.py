@@ -211,21 +211,6 @@ def test_invalid_initial_std():
         PGPE(np.zeros(3), 0.1, std_min=0.5)
 
 
-def test_tell_checks():
-    opt = PGPE(MU, SIGMA, n_pairs=2)
-    with pytest.raises(ValueError, match="before ask"):
-        opt.tell(np.zeros((4, 3)), np.zeros(4))
-    thetas = opt.ask(np.random.default_rng(0))
-    with pytest.raises(ValueError, match=r"\(4, 3\)"):
-        opt.tell(thetas[:2], np.zeros(2))
-    with pytest.raises(ValueError, match="differ"):
-        opt.tell(thetas + 1.0, np.zeros(4))
-    with pytest.raises(ValueError, match=r"\(4,\)"):
-        opt.tell(thetas, np.zeros(3))
-    with pytest.raises(NonFiniteError, match="penalty"):
-        opt.tell(thetas, np.array([0.0, np.nan, 1.0, 2.0]))
-
-
 def test_penalty_option_replaces_nonfinite_returns():
     rng = np.random.default_rng(9)
     opt = PGPE(MU, SIGMA, n_pairs=2, nonfinite="penalty")

@@ -5,7 +5,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from policysearch.errors import NonFiniteError
 from policysearch.search.gaussian import weighted_ml
 from policysearch.search.weighted import PIBB, RWR, PIBBConfig, PoWER, PoWERConfig, RWRConfig, exponential_weights
 
@@ -200,23 +199,6 @@ def test_invalid_hyperparameters_fail_at_construction(config, options, message):
 def test_invalid_initial_std(cls, config):
     with pytest.raises(ValueError, match="std"):
         cls(np.zeros(3), -1.0, **config)
-
-
-@pytest.mark.parametrize("cls, config", ALGORITHMS)
-def test_tell_checks(cls, config):
-    opt = cls(np.zeros(3), 1.0, **config)
-    n = config["n_samples"]
-    with pytest.raises(ValueError, match="before ask"):
-        opt.tell(np.zeros((n, 3)), np.zeros(n))
-    thetas = opt.ask(np.random.default_rng(0))
-    with pytest.raises(ValueError, match=rf"\({n}, 3\)"):
-        opt.tell(thetas[:2], np.zeros(2))
-    with pytest.raises(ValueError, match="differ"):
-        opt.tell(thetas + 1.0, np.zeros(n))
-    with pytest.raises(ValueError, match=rf"\({n},\)"):
-        opt.tell(thetas, np.zeros(n + 1))
-    with pytest.raises(NonFiniteError, match="penalty"):
-        opt.tell(thetas, np.r_[np.nan, np.zeros(n - 1)])
 
 
 @pytest.mark.parametrize("cls, config", ALGORITHMS)
