@@ -289,10 +289,10 @@ def _restore_jobs(state: dict, config: ExperimentConfig, path: Path) -> list[Job
 
 # ---- the loop -----------------------------------------------------------------------------------
 def check_settings(config: ExperimentConfig) -> None:
-    """Build every setting's task and optimizer once, so bad options fail before any output."""
+    """Build every setting's task (kept for the run) and optimizer once, so bad options fail before any output."""
     for setting in config.settings:
         try:
-            task = make_task(setting.task, setting.task_options)
+            task = task_for(setting)
             make_optimizer(setting.optimizer, setting.optimizer_options, task.dim, setting.initial_mean, setting.std(), task)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"setting {setting.key!r}: {exc}") from None
