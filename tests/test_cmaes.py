@@ -272,11 +272,11 @@ def test_invalid_combinations_resolved_for_the_dimension_fail_at_construction():
 @pytest.mark.parametrize(
     "mean, std, message",
     [
-        (np.zeros(3), -1.0, "std must be finite and > 0"),
-        (np.zeros(3), [1.0, 0.0, 1.0], "std must be finite and > 0"),
-        (np.zeros(3), np.ones(2), r"std must be a scalar or have the mean's shape \(3,\)"),
-        ([0.0, np.nan], 1.0, "mean must be a finite vector"),
-        (np.zeros((2, 2)), 1.0, "mean must be a finite vector"),
+        (np.zeros(3), -1.0, "std must be a positive number or an array of shape"),
+        (np.zeros(3), [1.0, 0.0, 1.0], "std must be a positive number or an array of shape"),
+        (np.zeros(3), np.ones(2), r"std must be a positive number or an array of shape \(3,\)"),
+        ([0.0, np.nan], 1.0, r"mean must be a finite array of shape \(d,\)"),
+        (np.zeros((2, 2)), 1.0, r"mean must be a finite array of shape \(d,\)"),
     ],
 )
 def test_invalid_start(mean, std, message):

@@ -408,7 +408,7 @@ def test_perturbation_probability_outside_0_1_fails(p):
     ],
 )
 def test_non_positive_std_fails(make):
-    with pytest.raises(ValueError, match="std must be finite and > 0"):
+    with pytest.raises(ValueError, match="std must be a positive number or an array"):
         make()
 
 

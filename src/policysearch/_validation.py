@@ -50,3 +50,92 @@ def check_int(name: str, value, minimum: int, allow_none: bool = False) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         prefix = "None or " if allow_none else ""
         raise ValueError(f"{name} must be {prefix}an integer >= {minimum}, got {value!r}")
+
+
+def finite_or_minus_inf(returns) -> np.ndarray:
+    """``returns`` with every NaN or infinity replaced by -inf; finite entries are kept bit for bit.
+
+    Tasks apply it to their returns: a cost that overflows (inf - inf = NaN, cos(inf) = NaN) is a
+    divergence, which the optimizers handle as a non-finite return, not a NaN that compares False.
+    """
+    returns = np.asarray(returns, dtype=float)
+    return np.where(np.isfinite(returns), returns, -np.inf)
+
+
+def _summary(value) -> str:
+    """One-line repr of a user value for error messages, at most about 60 characters."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def as_float_array(name: str, value, expected: str, ndmin: int = 0) -> np.ndarray:
+    """``np.array(value, dtype=float, ndmin=ndmin)`` (a copy); a value that is not numeric raises
+    ``ValueError("{name} must be {expected}, got {value!r}")`` instead of numpy's message."""
+    try:
+        return np.array(value, dtype=float, ndmin=ndmin)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {expected}, got {_summary(value)}") from None
+
+
+def _first_bad(arr: np.ndarray, bad: np.ndarray, value) -> str:
+    """``value``'s repr for a scalar, else the first offending entry and how many there are."""
+    if arr.ndim == 0 or np.ndim(value) == 0:
+        return _summary(value)
+    idx = tuple(int(i) for i in np.argwhere(bad)[0])
+    where = idx[0] if len(idx) == 1 else idx
+    more = f" ({int(bad.sum())} such entries)" if bad.sum() > 1 else ""
+    return f"{float(arr[idx])!r} at index {where}{more}"
+
+
+MEAN_FORM = "a finite array of shape (d,)"
+
+
+def check_mean(mean, name: str = "mean") -> np.ndarray:
+    """``mean`` as a new float vector ``(d,)``, ``d >= 1`` (a scalar becomes ``(1,)``).
+
+    Raises ``ValueError`` naming ``name`` and the expected form for non-numeric values, other
+    shapes and NaN/inf entries.
+    """
+    arr = as_float_array(name, mean, MEAN_FORM, ndmin=1)
+    if arr.ndim != 1 or arr.size == 0:
+        at_least = " with d >= 1" if arr.ndim == 1 else ""
+        raise ValueError(f"{name} must be {MEAN_FORM}{at_least}, got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        raise ValueError(f"{name} must be {MEAN_FORM}, got {_first_bad(arr, bad, mean)}")
+    return arr
+
+
+def check_std(std, shape: tuple[int, ...], name: str = "std", broadcast: bool = False) -> np.ndarray:
+    """``std`` as a new float array of ``shape`` with finite entries > 0.
+
+    A number is broadcast to ``shape``; an array must have exactly ``shape`` (or, with
+    ``broadcast``, any shape that broadcasts to it). Raises ``ValueError`` naming ``name`` and
+    the expected form otherwise.
+    """
+    shape = tuple(int(s) for s in shape)
+    form = "broadcastable to shape" if broadcast else "of shape"
+    expected = f"a positive number or an array {form} {shape} of positive numbers"
+    arr = as_float_array(name, std, expected)
+    if arr.ndim == 0 or (broadcast and arr.shape != shape):
+        try:
+            arr = np.array(np.broadcast_to(arr, shape))
+        except ValueError:
+            raise ValueError(f"{name} must be {expected}, got shape {arr.shape}") from None
+    elif arr.shape != shape:
+        raise ValueError(f"{name} must be {expected}, got shape {arr.shape}")
+    bad = ~(np.isfinite(arr) & (arr > 0))
+    if bad.any():
+        raise ValueError(f"{name} must be {expected}, got {_first_bad(arr, bad, std)}")
+    return arr
+
+
+def check_mean_std(mean, std) -> tuple[np.ndarray, np.ndarray]:
+    """Validated copies ``mean (d,)`` and ``std (d,)`` of a search distribution's start.
+
+    ``std`` is a positive number (broadcast to ``(d,)``) or ``d`` positive numbers. Every
+    optimizer's constructor goes through here, so bad arguments get one message naming the
+    parameter and the expected form.
+    """
+    mean = check_mean(mean)
+    return mean, check_std(std, mean.shape)

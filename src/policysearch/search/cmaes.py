@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from policysearch._validation import check_choice, check_int, check_positive
+from policysearch._validation import check_choice, check_int, check_mean_std, check_positive
 from policysearch.errors import NonFiniteError
 from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, check_tell, handle_nonfinite
 
@@ -97,15 +97,9 @@ class CMAES:
     def __init__(self, mean, std, config: CMAESConfig | None = None, **overrides) -> None:
         base = config or CMAESConfig()
         self.config = cfg = CMAESConfig(**{**asdict(base), **overrides}) if overrides else base
-        m = np.array(mean, dtype=float, ndmin=1)
-        if m.ndim != 1 or not np.all(np.isfinite(m)):
-            raise ValueError(f"mean must be a finite vector (n,), got shape {m.shape}")
+        m, std_vector = check_mean_std(mean, std)
+        scalar_std = np.ndim(std) == 0  # a scalar gives C = I exactly (no geometric-mean round trip)
         n = self.dim = m.shape[0]
-        std = np.asarray(std, dtype=float)
-        if std.shape not in ((), (n,)):
-            raise ValueError(f"std must be a scalar or have the mean's shape ({n},), got {std.shape}")
-        if not np.all(np.isfinite(std)) or np.any(std <= 0):
-            raise ValueError("std must be finite and > 0 in every dimension")
 
         # Table 1 (eq. 48-58); negative weights unless config.active is False (spec §5's variant).
         lam = self.population_size = cfg.population_size or 4 + int(math.floor(3 * math.log(n)))
@@ -148,12 +142,12 @@ class CMAES:
 
         # Dynamic state (tutorial "Initialization").
         self._mean = m
-        if std.ndim == 0:
-            self.sigma = float(std)
+        if scalar_std:
+            self.sigma = float(std_vector[0])
             self.C = np.eye(n)
         else:
-            self.sigma = float(np.exp(np.mean(np.log(std))))
-            self.C = np.diag((std / self.sigma) ** 2)
+            self.sigma = float(np.exp(np.mean(np.log(std_vector))))
+            self.C = np.diag((std_vector / self.sigma) ** 2)
         self.p_sigma = np.zeros(n)
         self.p_c = np.zeros(n)
         self.B = np.eye(n)

@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from policysearch._validation import check_choice, check_positive
+from policysearch._validation import check_choice, check_mean_std, check_positive
 from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, check_tell, handle_nonfinite
 
 DISTRIBUTIONS = ("gaussian", "uniform")
@@ -83,14 +83,7 @@ class FiniteDifferences:
     def __init__(self, mean, std=1.0, config: FiniteDifferencesConfig | None = None, **overrides) -> None:
         base = config or FiniteDifferencesConfig()
         self.config = FiniteDifferencesConfig(**{**asdict(base), **overrides}) if overrides else base
-        mean = np.array(mean, dtype=float, ndmin=1)
-        if mean.ndim != 1 or not np.all(np.isfinite(mean)):
-            raise ValueError(f"mean must be a finite vector (d,), got shape {mean.shape}")
-        scale = np.array(np.broadcast_to(std, mean.shape) if np.ndim(std) == 0 else std, dtype=float)
-        if scale.shape != mean.shape:
-            raise ValueError(f"std must be a scalar or have the mean's shape {mean.shape}, got {scale.shape}")
-        if not np.all(np.isfinite(scale)) or np.any(scale <= 0):
-            raise ValueError(f"std must be finite and > 0 in every dimension, got min {float(scale.min())}")
+        mean, scale = check_mean_std(mean, std)
         d = mean.shape[0]
         unknowns = d + 1 if self.config.bias_column else d  # columns of the design matrix
         self.population_size = 2 * (d + 1) if self.config.n_samples is None else int(self.config.n_samples)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from policysearch._validation import as_batch
+from policysearch._validation import as_batch, as_float_array, check_mean, check_mean_std
 
 _LOG_2PI = np.log(2.0 * np.pi)
 
@@ -19,17 +19,7 @@ class DiagonalGaussian:
     """Independent Gaussians with mean ``mu (d,)`` and standard deviation ``sigma (d,)``."""
 
     def __init__(self, mean, std) -> None:
-        mean = np.array(mean, dtype=float, ndmin=1)
-        std = np.array(np.broadcast_to(std, mean.shape) if np.ndim(std) == 0 else std, dtype=float)
-        if mean.ndim != 1:
-            raise ValueError(f"mean must be a vector (d,), got shape {mean.shape}")
-        if std.shape != mean.shape:
-            raise ValueError(f"std must be a scalar or have the mean's shape {mean.shape}, got {std.shape}")
-        if not np.all(np.isfinite(mean)):
-            raise ValueError("mean contains non-finite values")
-        if not np.all(np.isfinite(std)) or np.any(std <= 0):
-            raise ValueError(f"std must be finite and > 0 in every dimension, got min {float(std.min())}")
-        self.mean, self.std = mean, std
+        self.mean, self.std = check_mean_std(mean, std)  # copies; a scalar std is broadcast
 
     @property
     def dim(self) -> int:
@@ -98,25 +88,27 @@ class FullGaussian:
     """
 
     def __init__(self, mean, cov=None, cholesky=None) -> None:
-        mean = np.array(mean, dtype=float, ndmin=1)
-        if mean.ndim != 1 or not np.all(np.isfinite(mean)):
-            raise ValueError(f"mean must be a finite vector (d,), got shape {mean.shape}")
+        mean = check_mean(mean)
         d = mean.shape[0]
         if cholesky is not None:
-            factor = np.tril(np.asarray(cholesky, dtype=float))
+            factor = np.tril(as_float_array("cholesky", cholesky, f"a lower-triangular array of shape ({d}, {d})"))
             if factor.shape != (d, d):
                 raise ValueError(f"cholesky must have shape ({d}, {d}), got {factor.shape}")
             if not np.all(np.isfinite(factor)) or np.any(np.diag(factor) <= 0):
                 raise ValueError("cholesky factor must be finite with a positive diagonal")
         else:
-            cov = np.asarray(1.0 if cov is None else cov, dtype=float)
+            cov_form = f"a positive number, an array of shape ({d},) of variances or a ({d}, {d}) covariance"
+            cov = as_float_array("cov", 1.0 if cov is None else cov, cov_form)
             if cov.ndim < 2:
-                variances = np.broadcast_to(cov, (d,))
+                try:
+                    variances = np.broadcast_to(cov, (d,))
+                except ValueError:
+                    raise ValueError(f"cov must be {cov_form}, got shape {cov.shape}") from None
                 if np.any(variances <= 0) or not np.all(np.isfinite(variances)):
-                    raise ValueError("variances must be finite and > 0")
+                    raise ValueError(f"cov must be {cov_form}, got variances with min {float(np.min(variances))!r}")
                 cov = np.diag(variances)
             if cov.shape != (d, d):
-                raise ValueError(f"cov must be a scalar, ({d},) or ({d}, {d}), got {cov.shape}")
+                raise ValueError(f"cov must be {cov_form}, got shape {cov.shape}")
             factor = _cholesky(cov)
         self.mean, self.cholesky = mean, factor
 

@@ -33,7 +33,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from policysearch._validation import check_choice, check_int, check_positive
+from policysearch._validation import as_float_array, check_choice, check_int, check_positive, check_std
 from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, handle_nonfinite
 
 BASELINES = ("none", "mean", "optimal")
@@ -44,16 +44,14 @@ PYBRAIN_SDE_STD = float(np.exp(-2.0))  # PyBrain StateDependentExplorer(sigma=-2
 
 
 def _positive_std(std, shape: tuple[int, ...]) -> np.ndarray:
-    arr = np.asarray(std, dtype=float)
-    if arr.ndim == 1 and len(shape) == 2 and arr.shape == shape[:1]:
-        arr = arr[:, None]  # one std per action, shared by all inputs (PyBrain's SDE shape)
-    try:
-        arr = np.array(np.broadcast_to(arr, shape), dtype=float)
-    except ValueError:
-        raise ValueError(f"std must be a scalar or broadcast to shape {shape}, got shape {np.shape(std)}") from None
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"std must be finite and > 0 in every entry, got min {float(np.min(arr))}")
-    return arr
+    if len(shape) == 2:
+        try:
+            per_action = np.shape(std) == shape[:1]
+        except ValueError:  # ragged nested lists: check_std names the problem
+            per_action = False
+        if per_action:  # one std per action, shared by all inputs (PyBrain's SDE shape)
+            return np.array(np.broadcast_to(check_std(std, shape[:1])[:, None], shape))
+    return check_std(std, shape, broadcast=True)
 
 
 def _check_rows(name: str, value, width: int, n: int | None = None) -> np.ndarray:
@@ -349,9 +347,11 @@ class _StepLearner:
         if not isinstance(base, self._config_cls):
             raise TypeError(f"config must be a {self._config_cls.__name__}, got {type(base).__name__}")
         self.config = replace(base, **overrides) if overrides else base
-        params = np.array(initial_params, dtype=float)
+        expected = f"{controller.n_params} finite numbers (controller.n_params)"
+        params = as_float_array("initial_params", initial_params, expected)
         if params.shape != (controller.n_params,) or not np.all(np.isfinite(params)):
-            raise ValueError(f"initial_params must be {controller.n_params} finite numbers (controller.n_params)")
+            shown = f"shape {params.shape}" if params.shape != (controller.n_params,) else "non-finite values"
+            raise ValueError(f"initial_params must be {expected}, got {shown}")
         if np.any(explorer.std < self.config.exploration_std_min):
             raise ValueError(
                 f"initial exploration std must be >= exploration_std_min = {self.config.exploration_std_min}"

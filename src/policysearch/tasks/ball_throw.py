@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from policysearch._validation import as_batch, check_positive
+from policysearch._validation import as_batch, check_positive, finite_or_minus_inf
 from policysearch.primitives.dmp import DMP
 
 
@@ -127,11 +127,14 @@ class BallThrow:
 
     def _return(self, torque_sq: np.ndarray, ball_final: np.ndarray) -> np.ndarray:
         miss_sq = np.sum((ball_final - self.goal) ** 2, axis=-1)
-        return -self.torque_cost * torque_sq - self.distance_cost * miss_sq
+        # huge thetas overflow the costs (the quadratic form gives inf - inf = NaN): that is -inf
+        return finite_or_minus_inf(-self.torque_cost * torque_sq - self.distance_cost * miss_sq)
 
     # ---- public API --------------------------------------------------------------------
     def rollout(self, thetas: np.ndarray) -> ThrowTrajectory:
-        """Full trajectories for ``thetas`` ``(N, dim)`` or a single ``(dim,)`` (batch of 1)."""
+        """Full trajectories for ``thetas`` ``(N, dim)`` or a single ``(dim,)`` (batch of 1).
+
+        ``returns`` are finite or -inf (where the costs overflow); never NaN."""
         thetas = as_batch("theta", thetas, (self.dim,))
         desired, actual, torque = self._simulate_joints(thetas)
         hand, hand_vel = self.forward_kinematics(actual[..., 0::2], actual[..., 1::2])
@@ -149,7 +152,8 @@ class BallThrow:
 
     def evaluate(self, thetas: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Returns ``(N,)`` for ``thetas`` ``(N, dim)``; deterministic, so ``rng`` is unused.
-        Row-independent: each return is bit-identical whatever batch it is evaluated in."""
+        Row-independent: each return is bit-identical whatever batch it is evaluated in.
+        Returns are finite or -inf (huge thetas overflow the costs); never NaN."""
         thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
         with np.errstate(over="ignore", invalid="ignore"):
             # u = u0 + theta G is affine, so sum ||u||^2 is a quadratic form in theta. einsum, not

@@ -34,7 +34,7 @@ from typing import ClassVar
 import gymnasium
 import numpy as np
 
-from policysearch._validation import as_batch, check_int, check_positive
+from policysearch._validation import as_batch, check_int, check_positive, finite_or_minus_inf
 from policysearch.primitives.controllers import LinearController
 from policysearch.tasks.base import check_seeds
 
@@ -197,7 +197,10 @@ class Episodes:
         return self.alive.sum(axis=1)
 
 
-def _rollout(policy, n_episodes, rng, cfg, initial, record):
+def _rollout(policy, n_episodes, rng, cfg, initial, record, diverge_to_minus_inf=False):
+    """The batched episodes. Non-finite actions of live episodes raise ``ValueError``, or, with
+    ``diverge_to_minus_inf`` (controllers whose huge parameters overflow), end those episodes
+    with return -inf."""
     check_int("n_episodes", n_episodes, 1)
     if initial is None:
         x = initial_states(rng, n_episodes, cfg)
@@ -207,6 +210,7 @@ def _rollout(policy, n_episodes, rng, cfg, initial, record):
             raise ValueError(f"initial must have shape ({n_episodes}, 4) (n_episodes rows), got {x.shape}")
     n, horizon = n_episodes, cfg.n_steps
     live = np.ones(n, dtype=bool)
+    diverged = np.zeros(n, dtype=bool)
     rewards = np.zeros((n, horizon))
     if record:
         obs_rec, act_rec = np.zeros((n, horizon, 4)), np.zeros((n, horizon, 1))
@@ -222,8 +226,13 @@ def _rollout(policy, n_episodes, rng, cfg, initial, record):
         if act.shape != (n, 1):
             raise ValueError(f"policy must return actions of shape ({n}, 1), got {act.shape} at step {t}")
         act = np.where(live[:, None], act, 0.0)  # rows of ended episodes are ignored
-        if not np.all(np.isfinite(act)):
-            raise ValueError(f"policy returned non-finite actions for {int(np.sum(~np.isfinite(act)))} live episodes at step {t}")
+        bad = ~np.isfinite(act[:, 0])
+        if bad.any():
+            if not diverge_to_minus_inf:
+                raise ValueError(f"policy returned non-finite actions for {int(bad.sum())} live episodes at step {t}")
+            diverged |= bad  # these episodes end here, before the step: their state stays finite
+            live &= ~bad
+            act = np.where(bad[:, None], 0.0, act)
         x_next = rk4_step(x, _force(act[:, 0], cfg), cfg)
         r, failed = step_reward(x_next, t + 1, cfg)
         rewards[:, t] = np.where(live, r, 0.0)
@@ -236,6 +245,8 @@ def _rollout(policy, n_episodes, rng, cfg, initial, record):
             states[:, t + 1] = x
         live &= ~failed
     returns = rewards.sum(axis=1)
+    if diverged.any():
+        returns[diverged] = -np.inf
     if not record:
         return returns
     return Episodes(obs_rec, act_rec, rewards, alive, returns, states)
@@ -271,21 +282,32 @@ class CartPoleBalance:
     def __repr__(self) -> str:
         return f"CartPoleBalance(config={self.config!r}, controller={self.controller!r})"
 
-    def evaluate(self, thetas: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Returns ``(N,)`` of one episode per row of ``thetas (N, dim)``."""
-        thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
+    def _policy(self, thetas: np.ndarray) -> Callable:
         controller = self.controller
-        return _rollout(lambda obs, t: controller(thetas, obs), thetas.shape[0], rng, self.config, None, record=False)
+
+        def policy(obs, t):
+            with np.errstate(over="ignore", invalid="ignore"):  # huge gains: -inf return, not a warning
+                return controller(thetas, obs)
+
+        return policy
+
+    def evaluate(self, thetas: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Returns ``(N,)`` of one episode per row of ``thetas (N, dim)``.
+
+        Returns are finite or -inf (a row whose controller output overflows); never NaN."""
+        thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
+        return _rollout(self._policy(thetas), thetas.shape[0], rng, self.config, None, record=False,
+                        diverge_to_minus_inf=True)
 
     def evaluate_seeded(self, thetas: np.ndarray, seeds) -> np.ndarray:
         """Returns ``(N,)``; episode ``i`` starts from ``initial_states(default_rng(seeds[i]), 1)``,
         the state ``CartPoleBalanceEnv.reset(seed=seeds[i])`` starts from, so its return depends on
-        its row alone (the backends' chunks give bit-identical numbers)."""
+        its row alone (the backends' chunks give bit-identical numbers). Finite or -inf, as ``evaluate``."""
         thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
         seeds = check_seeds(seeds, thetas.shape[0])
         initial = np.concatenate([initial_states(np.random.default_rng(int(s)), 1, self.config) for s in seeds])
-        controller = self.controller
-        return _rollout(lambda obs, t: controller(thetas, obs), thetas.shape[0], None, self.config, initial, record=False)
+        return _rollout(self._policy(thetas), thetas.shape[0], None, self.config, initial, record=False,
+                        diverge_to_minus_inf=True)
 
     def run(self, policy: Callable, n_episodes: int, rng: np.random.Generator, initial=None) -> Episodes:
         """``simulate`` with this task's config (for step-based learners)."""
@@ -390,17 +412,22 @@ class GymEpisodicTask:
     def _action(self, theta: np.ndarray, obs) -> np.ndarray:
         x = np.asarray(obs if self.observation_fn is None else self.observation_fn(obs), dtype=float).reshape(1, -1)
         space = self.env.action_space
-        a = self.controller(theta, x)[0].reshape(space.shape)
-        if self.clip_actions:
-            a = np.clip(a, space.low, space.high)
-        return a.astype(space.dtype)
+        with np.errstate(over="ignore", invalid="ignore"):  # huge parameters: checked in episode_return
+            a = self.controller(theta, x)[0].reshape(space.shape)
+            if self.clip_actions:
+                a = np.clip(a, space.low, space.high)
+            return a.astype(space.dtype)
 
     def episode_return(self, theta: np.ndarray, seed: int | None) -> float:
-        """Undiscounted return of one episode with parameters ``theta (dim,)``."""
+        """Undiscounted return of one episode with parameters ``theta (dim,)``; -inf if the
+        controller's output overflows (a divergence, as in ``CartPoleBalance``)."""
         obs, _ = self.env.reset(seed=seed)
         total, t = 0.0, 0
         while self.n_steps is None or t < self.n_steps:
-            obs, reward, terminated, truncated, _ = self.env.step(self._action(theta, obs))
+            action = self._action(theta, obs)
+            if not np.all(np.isfinite(action)):
+                return -np.inf
+            obs, reward, terminated, truncated, _ = self.env.step(action)
             total += float(reward)
             t += 1
             if terminated or truncated:
@@ -413,10 +440,11 @@ class GymEpisodicTask:
         return self.evaluate_seeded(thetas, rng.integers(0, 2**31, size=thetas.shape[0]))
 
     def evaluate_seeded(self, thetas: np.ndarray, seeds) -> np.ndarray:
-        """Returns ``(N,)``; episode ``i`` runs from ``env.reset(seed=seeds[i])``."""
+        """Returns ``(N,)``; episode ``i`` runs from ``env.reset(seed=seeds[i])``. Finite or -inf
+        (an overflowing controller, or an environment whose rewards are not finite); never NaN."""
         thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
         seeds = check_seeds(seeds, thetas.shape[0])
-        return np.array([self.episode_return(theta, int(seed)) for theta, seed in zip(thetas, seeds)])
+        return finite_or_minus_inf([self.episode_return(theta, int(seed)) for theta, seed in zip(thetas, seeds)])
 
     def close(self) -> None:
         self.env.close()

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from policysearch._validation import as_batch
+from policysearch._validation import as_batch, finite_or_minus_inf
 
 
 class TestFunction:
@@ -30,9 +30,11 @@ class TestFunction:
         raise NotImplementedError
 
     def evaluate(self, thetas: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """``-f`` ``(N,)`` for ``thetas (N, dim)``; finite or -inf where ``f`` overflows, never NaN."""
         thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
         with np.errstate(over="ignore", invalid="ignore"):
-            return -self.cost(thetas)
+            # e.g. Rastrigin's cos(2 pi x) is NaN once 2 pi x overflows
+            return finite_or_minus_inf(-self.cost(thetas))
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(dim={self.dim})"
