@@ -3,12 +3,9 @@ from pathlib import Path
 
 import pytest
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+DATA = Path(__file__).resolve().parent / "data"  # shipped with the tests: a clone needs nothing beside it
 
 
 @pytest.fixture(scope="session")
 def reference_cases():
-    path = SHARED / "data" / "ball_throw_reference.json"
-    if not path.exists():  # CI lays shared/ beside the clone; fail loudly, never skip
-        raise FileNotFoundError(f"known-answer data not found at {path}")
-    return json.loads(path.read_text())["cases"]
+    return json.loads((DATA / "ball_throw_reference.json").read_text())["cases"]

@@ -119,20 +119,38 @@ def test_first_batches_split_per_worker_and_vectorised_tasks_stay_in_big_chunks(
 # ---- process pool -------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def pool():
-    backend = ProcessBackend(workers=2, chunk_seconds=1e-4)  # tiny chunks: many boundaries
+    backend = ProcessBackend(workers=2, chunk_seconds=0.01)
     yield backend
     backend.close()
 
 
-def test_process_pool_returns_what_local_evaluation_returns(pool):
-    # one episode at a time: the cost is linear in the batch, so tiny chunk targets mean many chunks
-    task = GymEpisodicTask("policysearch/CartPoleBalance-v0", LinearController(4, 1, bias=False))
+def gym_cartpole_task():
+    """One episode at a time through gymnasium: a cost linear in the batch, so chunks can be small."""
+    return GymEpisodicTask("policysearch/CartPoleBalance-v0", LinearController(4, 1, bias=False))
+
+
+@pytest.mark.parametrize("cost, n_chunks", [(None, 2), ((0.0, 0.01), 16), ((0.0, 0.0025), 4), ((0.17, 0.001), 1)])
+def test_process_pool_returns_what_local_evaluation_returns_for_any_chunking(pool, monkeypatch, cost, n_chunks):
+    # a synthetic cost model, not measured timings, decides the chunking: the same chunks on a busy machine
+    monkeypatch.setattr(pool, "cost_model", None if cost is None else (lambda task: cost))
+    task = gym_cartpole_task()
     thetas, seeds = cartpole_thetas(16), sample_seeds(0, 1, 2, 16)
-    local = CartPoleBalance().evaluate_seeded(thetas, seeds)
-    first = pool.evaluate(task, thetas, seeds)  # unknown cost: one chunk per worker
-    second = pool.evaluate(task, thetas, seeds)  # measured cost: many small chunks
-    assert len(plan_chunks(16, pool.cost(task), 2, 1e-4)) > 2
-    assert np.array_equal(first, local) and np.array_equal(second, local)
+    assert len(plan_chunks(16, pool.cost(task), 2, pool.chunk_seconds)) == n_chunks
+    assert np.array_equal(pool.evaluate(task, thetas, seeds), CartPoleBalance().evaluate_seeded(thetas, seeds))
+
+
+def test_measured_chunk_costs_drive_the_next_plan(pool, monkeypatch):
+    from policysearch.experiments import backends
+
+    planned, real_plan = [], backends.plan_chunks
+    monkeypatch.setattr(backends, "plan_chunks", lambda n, cost, *rest: planned.append(cost) or real_plan(n, cost, *rest))
+    task = gym_cartpole_task()
+    thetas, seeds = cartpole_thetas(16), sample_seeds(0, 1, 2, 16)
+    pool.evaluate(task, thetas, seeds)
+    measured = pool.cost(task)
+    pool.evaluate(task, thetas, seeds)
+    assert planned[0] is None  # nothing measured yet: one chunk per worker
+    assert planned[1] == measured and all(np.isfinite(measured)) and min(measured) >= 0  # what it measures is not asserted
 
 
 def test_a_dead_worker_is_replaced_and_its_chunk_retried(tmp_path):

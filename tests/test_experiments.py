@@ -107,6 +107,7 @@ def test_hw5_preset_covers_every_part_and_both_sigma_readings():
     assert config.setting("c-var5").std() == pytest.approx(np.sqrt(5.0))
 
 
+@pytest.mark.slow
 def test_reproduce_hw5_shows_the_homework_effects(tmp_path, capsys):
     # the whole reproduction (~6e5 rollouts); asserts the effects the homework expects
     assert main(["reproduce", "hw5", "--output", str(tmp_path), "--no-progress"]) == 0
@@ -137,7 +138,9 @@ def test_cli_run_and_errors(tmp_path, capsys):
     assert code == 0
     assert "summary:" in capsys.readouterr().out
     cfg = tomllib.loads(next(tmp_path.iterdir()).joinpath("config.toml").read_text())
-    assert cfg["settings"][0]["optimizer_options"] == {"baseline": "mean", "learning_rate": 0.4, "n_samples": 10, "std_min": 0.5}
+    given = {"baseline": "mean", "learning_rate": 0.4, "n_samples": 10, "std_min": 0.5}
+    written = cfg["settings"][0]["optimizer_options"]
+    assert {k: written[k] for k in given} == given and written["learn_std"] is False  # and the defaults that ran
 
     assert main(["run", "--learning-rate", "-1", "--output", str(tmp_path), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -215,6 +218,7 @@ def test_episodes_to_success_uses_a_running_mean_over_rollouts():
     np.testing.assert_array_equal(episodes_to_success(res, -150.0, 10), [30.0, np.inf])
 
 
+@pytest.mark.slow
 def test_step_based_learners_run_through_the_runner_on_the_cart_pole(tmp_path):
     settings = (
         Setting(key="enac", task="cart-pole", optimizer="enac", initial_std=1.0, iterations=12, repetitions=2),
@@ -276,6 +280,8 @@ def test_one_progress_bar_whose_total_learns_the_rollout_budget(tmp_path, capsys
     result = run(config, tmp_path, show_progress=True)
     err = capsys.readouterr().err
     rows = sum(1 for _ in open(result.run_dir / "metrics.csv")) - 1
-    last = err.replace("\r", "\n").strip().splitlines()[-1]
-    assert last.startswith("bar: 100%") and f" {rows}/{rows} " in last  # budgeted: 5 iterations of 8, not 100,000
-    assert {line.split(":")[0] for line in err.replace("\r", "\n").splitlines() if line.strip()} == {"bar"}
+    lines = [line for line in err.replace("\r", "\n").splitlines() if line.strip()]
+    last = [line for line in lines if line.startswith("bar:")][-1]
+    assert last.startswith("bar: 100%") and f" {rows}/{rows} iterations " in last  # budgeted: 5 iterations of 8, not 100,000
+    assert {line.split(":")[0] for line in lines} == {"bar", "bar report"}  # one bar for the runs, one for the figures
+    assert [line for line in lines if line.startswith("bar report")][-1].startswith("bar report: 2/2 files")

@@ -197,6 +197,7 @@ def _evals_to_target(d, n, seed, target=1e-10, budget=1000, **config):
     return None
 
 
+@pytest.mark.slow
 def test_sphere_2d_known_answer():
     # §7.6: eps = 1, N = 25, sigma0 = 1, x0 = 1: <= 1000 evaluations to 1e-10 in >= 8/10 seeds
     # (spec measured median 437; this implementation: 10/10, median 325, range 275-350)
@@ -206,6 +207,7 @@ def test_sphere_2d_known_answer():
     assert np.median(done) <= 600
 
 
+@pytest.mark.slow
 def test_sphere_5d_mean_improves():
     # §7.6: in d = 5 premature convergence is expected, so check improvement of the mean only
     # (measured: f(mean) after 20 updates of N = 50, 10 seeds: median 1.2e-5, worst 0.0495 from f(x0) = 5)
@@ -221,6 +223,7 @@ def test_sphere_5d_mean_improves():
     assert np.median(finals) < 1e-3
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(
     log_scale=st.floats(-12, 12),

@@ -44,6 +44,7 @@ def cli(*args):
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
+@pytest.mark.slow
 def test_sigkill_at_random_points_then_resume_equals_an_uninterrupted_run(reference, tmp_path):
     ref, seconds = reference
     config_file = tmp_path / "killme.toml"
@@ -105,6 +106,7 @@ def interrupted_copy(ref, tmp_path, settings_done=0.4):
     return run_dir
 
 
+@pytest.mark.slow
 def test_rows_past_the_checkpoint_and_stale_temp_files_do_not_break_a_resume(reference, tmp_path):
     ref, _ = reference
     run_dir = interrupted_copy(ref, tmp_path)
@@ -165,3 +167,58 @@ def test_ctrl_c_names_the_command_that_continues_the_run(reference, tmp_path):
     assert f"continue with 'policysearch resume {run_dir}'" in err.decode()
     assert main(["resume", str(run_dir), "--no-progress"]) == 0
     assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
+
+
+# ---- one writer per run directory ---------------------------------------------------------------
+def test_a_second_writer_is_refused_while_the_first_holds_the_run_directory(reference, tmp_path, capsys):
+    from policysearch.experiments.rundir import locked_run_dir
+
+    ref, _ = reference
+    run_dir = interrupted_copy(ref, tmp_path)
+    before = (run_dir / "metrics.csv").read_bytes(), (run_dir / "checkpoints" / "state.json").read_bytes()
+    with locked_run_dir(run_dir):  # as a concurrent resume would: another open file, another lock
+        assert main(["resume", str(run_dir), "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and str(run_dir) in err and f"(PID {os.getpid()})" in err
+        assert main(["report", str(run_dir)]) == 2
+        assert "being written by another policysearch process" in capsys.readouterr().err
+    assert ((run_dir / "metrics.csv").read_bytes(), (run_dir / "checkpoints" / "state.json").read_bytes()) == before
+    assert main(["resume", str(run_dir), "--no-progress"]) == 0  # released: the run finishes as uninterrupted
+    assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
+
+
+@pytest.mark.slow
+def test_resume_while_the_run_is_alive_is_refused_and_a_killed_holder_releases_the_lock(reference, tmp_path, capsys):
+    ref, _ = reference
+    config_file = tmp_path / "killme.toml"
+    config_file.write_text(tomli_w.dumps(CONFIG.to_dict()))
+    proc = cli("run", "--config", str(config_file), "--output", str(tmp_path / "runs"))
+    try:
+        deadline = time.time() + 60
+        while not list((tmp_path / "runs").glob("killme-*/checkpoints/state.json")):
+            assert time.time() < deadline and proc.poll() is None
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGSTOP)  # alive and holding the lock, however busy the machine is
+        (run_dir,) = (tmp_path / "runs").glob("killme-*")
+        assert main(["resume", str(run_dir), "--no-progress"]) == 2
+        assert f"{run_dir} is being written by another policysearch process (PID {proc.pid})" in capsys.readouterr().err
+    finally:
+        proc.kill()  # SIGKILL: the OS drops the lock with the process
+        proc.wait()
+    assert main(["resume", str(run_dir), "--no-progress"]) == 0
+    assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
+    assert state_jobs(run_dir) == state_jobs(ref.run_dir)
+
+
+@pytest.mark.slow
+def test_two_concurrent_resumes_leave_the_uninterrupted_numbers(reference, tmp_path):
+    ref, _ = reference
+    run_dir = interrupted_copy(ref, tmp_path)
+    procs = [cli("resume", str(run_dir)) for _ in range(2)]
+    errors = [p.communicate(timeout=120)[1].decode() for p in procs]
+    codes = sorted(p.returncode for p in procs)
+    assert codes in ([0, 0], [0, 2])  # one after the other, or one refused; never both writing
+    for code, err in zip([p.returncode for p in procs], errors):
+        assert code == 0 or "is being written by another policysearch process" in err
+    assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
+    assert state_jobs(run_dir) == state_jobs(ref.run_dir)

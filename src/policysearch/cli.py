@@ -65,9 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
     from policysearch.experiments.config import preset_names
     from policysearch.experiments.registry import OPTIMIZERS, STEP_LEARNERS, TASKS
 
+    from policysearch import __version__
+
     parser = argparse.ArgumentParser(
         prog="policysearch", description="Policy search over movement primitives.", epilog=EPILOG
     )
+    parser.add_argument("--version", action="version", version=f"policysearch {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     rep = sub.add_parser("reproduce", help="run a named reproduction preset", description="Run a named preset and write its figures and summary.md.", epilog=EPILOG)
@@ -77,29 +80,31 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--iterations", type=_positive_int, help="override the iterations of every setting")
     rep.add_argument("--seed", type=int, help="override the base seed of every setting")
     rep.add_argument("--quick", action="store_true", help="a small run: 3 repetitions and seeds, dimensions <= 10")
+    rep.add_argument("--on-divergence", choices=["error", "stop"], help="override the preset's divergence policy")
     rep.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_backend_flags(rep)
 
     run = sub.add_parser("run", help="run one experiment from flags", description="Run one setting, e.g. policysearch run --baseline mean --learning-rate 0.4", epilog=EPILOG)
-    run.add_argument("--config", help="a TOML file in the preset format (other flags are then ignored)")
-    run.add_argument("--name", default="run", help="run name (default: run)")
-    run.add_argument("--task", default="ball-throw", choices=sorted(TASKS), help="task (default: ball-throw)")
+    run.add_argument("--config", help="a TOML file in the preset format; the flags below then override it, "
+                     "for every setting (--optimizer replaces the optimizer and its options)")
+    run.add_argument("--name", help="run name (default: run, or the config's name)")
+    run.add_argument("--task", choices=sorted(TASKS), help="task (default: ball-throw)")
     run.add_argument("--task-option", action="append", metavar="KEY=VALUE", help="task constructor option, repeatable (e.g. release_step=40)")
-    run.add_argument("--optimizer", default="policy-gradient", choices=sorted([*OPTIMIZERS, *STEP_LEARNERS]), help="optimizer (default: policy-gradient)")
+    run.add_argument("--optimizer", choices=sorted([*OPTIMIZERS, *STEP_LEARNERS]), help="optimizer (default: policy-gradient)")
     run.add_argument("--learning-rate", type=float, help="optimizer learning rate")
     run.add_argument("--baseline", choices=["none", "mean", "optimal"], help="policy-gradient baseline")
-    run.add_argument("--samples", type=_positive_int, help="rollouts per iteration")
+    run.add_argument("--samples", type=_positive_int, help="rollouts per iteration, for every optimizer (PGPE: 2 per pair)")
     run.add_argument("--learn-std", action="store_true", help="learn the exploration std as well")
     run.add_argument("--natural", action="store_true", help="natural gradient")
     run.add_argument("--option", action="append", metavar="KEY=VALUE", help="any other optimizer hyperparameter, repeatable (e.g. std_min=0.5)")
     std = run.add_mutually_exclusive_group()
     std.add_argument("--std", type=float, default=None, help="initial exploration std (default 5)")
     std.add_argument("--variance", type=float, default=None, help="initial exploration variance instead of std")
-    run.add_argument("--initial-mean", type=float, default=0.0, help="initial mean of every parameter (default 0)")
-    run.add_argument("--iterations", type=_positive_int, default=100, help="iterations (default 100)")
-    run.add_argument("--repetitions", type=_positive_int, default=10, help="repetitions (default 10)")
-    run.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    run.add_argument("--on-divergence", choices=["error", "stop"], default="error", help="stop a diverged repetition instead of failing (default: error)")
+    run.add_argument("--initial-mean", type=float, help="initial mean of every parameter (default 0)")
+    run.add_argument("--iterations", type=_positive_int, help="iterations (default 100)")
+    run.add_argument("--repetitions", type=_positive_int, help="repetitions (default 10)")
+    run.add_argument("--seed", type=int, help="base seed (default 0)")
+    run.add_argument("--on-divergence", choices=["error", "stop"], help="stop a diverged repetition instead of failing (default: error)")
     run.add_argument("--output", default="runs", help="parent folder of the run directory (default: runs)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_backend_flags(run)
@@ -112,45 +117,56 @@ def build_parser() -> argparse.ArgumentParser:
 
     report = sub.add_parser("report", help="redraw the figures and summary.md of a run directory", description="Rebuild figures/ and summary.md from a run directory's config.toml, metrics.csv and checkpoints/.")
     report.add_argument("run_dir", help="a run directory written by reproduce or run")
+    report.add_argument("--docs", metavar="DIR", help="also copy the overview figure to DIR/<name>_overview.png "
+                        "(how docs/figures/ is made: policysearch report RUN --docs docs/figures)")
 
     sub.add_parser("list", help="list presets, tasks and optimizers", description="List what the other commands accept.")
     return parser
 
 
+RUN_DEFAULTS = {"name": "run", "task": "ball-throw", "optimizer": "policy-gradient", "std": 5.0}
+
+
 def _config_from_flags(args):
+    """The experiment of ``policysearch run``: a config file, or one setting of defaults, with
+    the given flags applied over it."""
     from policysearch.experiments.config import ExperimentConfig, Setting, load_config
 
     if args.config:
-        return load_config(args.config)
-    options = _key_values(args.option, "--option")
-    for flag, key in (("learning_rate", "learning_rate"), ("baseline", "baseline"), ("samples", "n_samples")):
-        if getattr(args, flag) is not None:
-            options[key] = getattr(args, flag)
-    if args.learn_std:
-        options["learn_std"] = True
-    if args.natural:
-        options["natural"] = True
-    spread = {"initial_variance": args.variance} if args.variance is not None else {"initial_std": args.std if args.std is not None else 5.0}
-    setting = Setting(
-        key=args.name,
-        task=args.task,
-        task_options=_key_values(args.task_option, "--task-option"),
-        optimizer=args.optimizer,
-        optimizer_options=options,
-        initial_mean=args.initial_mean,
-        iterations=args.iterations,
-        repetitions=args.repetitions,
-        seed=args.seed,
-        **spread,
-    )
-    return ExperimentConfig(name=args.name, settings=(setting,), on_divergence=args.on_divergence)
+        return _apply_flags(load_config(args.config), args)
+    name = args.name or RUN_DEFAULTS["name"]
+    base = Setting(key=name, task=args.task or RUN_DEFAULTS["task"], optimizer=args.optimizer or RUN_DEFAULTS["optimizer"],
+                   initial_std=RUN_DEFAULTS["std"])
+    return _apply_flags(ExperimentConfig(name=name, settings=(base,)), args)
 
 
-def _override(config, args):
-    changes = {k: getattr(args, k) for k in ("repetitions", "iterations", "seed") if getattr(args, k) is not None}
-    if not changes:
-        return config
-    return replace(config, settings=tuple(replace(s, **changes) for s in config.settings))
+def _apply_flags(config, args):
+    """``config`` with every flag the user gave applied to each setting (the flags a command
+    lacks count as not given)."""
+    from policysearch.experiments.registry import rollouts_option
+
+    flag = lambda name: getattr(args, name, None)  # noqa: E731
+    changes = {k: flag(k) for k in ("repetitions", "iterations", "seed", "initial_mean") if flag(k) is not None}
+    if flag("std") is not None:
+        changes.update(initial_std=flag("std"), initial_variance=None)
+    if flag("variance") is not None:
+        changes.update(initial_std=None, initial_variance=flag("variance"))
+    options = _key_values(flag("option"), "--option")
+    options.update({key: flag(key) for key in ("learning_rate", "baseline") if flag(key) is not None})
+    options.update({key: True for key in ("learn_std", "natural") if flag(key)})
+    task_options = _key_values(flag("task_option"), "--task-option")
+    settings = []
+    for s in config.settings:
+        s = replace(s, **changes)
+        if flag("task") is not None and flag("task") != s.task:
+            s = replace(s, task=flag("task"), task_options={})  # the old task's options do not apply
+        if flag("optimizer") is not None and flag("optimizer") != s.optimizer:
+            s = replace(s, optimizer=flag("optimizer"), optimizer_options={})
+        batch = rollouts_option(s.optimizer, flag("samples")) if flag("samples") is not None else {}
+        settings.append(replace(s, task_options={**s.task_options, **task_options},
+                                optimizer_options={**s.optimizer_options, **options, **batch}))
+    top = {k: flag(k) for k in ("name", "on_divergence") if flag(k) is not None}
+    return replace(config, settings=tuple(settings), **top)
 
 
 def _list() -> None:
@@ -163,48 +179,90 @@ def _list() -> None:
     print("step-based:   " + ", ".join(STEP_LEARNERS) + " (cart-pole; --option exploration=" + "|".join(EXPLORERS) + ")")
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        if args.command == "list":
-            _list()
-            return 0
-        from policysearch.experiments import load_preset, run
-        from policysearch.experiments.config import quick_version
+def _headline(result) -> list[str]:
+    """The first lines a person reads: each setting's final return and divergences."""
+    import numpy as np
 
-        if args.command == "report":
-            from policysearch.experiments.report import write_report
-            from policysearch.experiments.runner import load_run
+    rows = [f"{'setting':<24} {'repetitions':>11} {'iterations':>10} {'final return (median)':>22} {'diverged':>9}"]
+    for key, res in result.results.items():
+        final = res.mean_return[:, -1][res.diverged_at < 0]
+        final = final[np.isfinite(final)]
+        median = f"{np.median(final):.4g}" if final.size else "n/a"
+        rows.append(f"{key:<24} {res.setting.repetitions:>11} {res.mean_return.shape[1]:>10} {median:>22} "
+                    f"{f'{res.n_diverged}/{res.setting.repetitions}':>9}")
+    return rows
 
-            result = load_run(args.run_dir)
-            write_report(result)
+
+def _execute(args) -> int:
+    if args.command == "list":
+        _list()
+        return 0
+    from policysearch.experiments import load_preset, run
+    from policysearch.experiments.config import quick_version
+
+    if args.command == "report":
+        from policysearch.experiments.runner import rewrite_report
+
+        result = rewrite_report(args.run_dir, show_progress=None)
+        if args.docs:
+            _copy_overview(result, args.docs)
+    else:
+        where = {"backend": args.backend, "workers": args.workers, "ray_address": args.ray_address,
+                 "chunk_seconds": args.chunk_seconds, "show_progress": False if args.no_progress else None}
+        if args.command == "resume":
+            from policysearch.experiments import resume
+
+            result = resume(args.run_dir, **where)
         else:
-            where = {"backend": args.backend, "workers": args.workers, "ray_address": args.ray_address,
-                     "chunk_seconds": args.chunk_seconds, "show_progress": False if args.no_progress else None}
-            if args.command == "resume":
-                from policysearch.experiments import resume
-
-                result = resume(args.run_dir, **where)
+            if args.command == "reproduce":
+                config = load_preset(args.preset)
+                config = _apply_flags(quick_version(config) if args.quick else config, args)
             else:
-                if args.command == "reproduce":
-                    config = load_preset(args.preset)
-                    config = _override(quick_version(config) if args.quick else config, args)
-                else:
-                    config = _config_from_flags(args)
-                result = run(config, args.output, **where)
-    except (PolicySearchError, ValueError, OSError) as exc:
-        print(f"policysearch: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt as exc:
-        where = getattr(exc, "run_dir", "RUN_DIR")
-        print(f"policysearch: interrupted; every finished round is saved: continue with 'policysearch resume {where}'",
-              file=sys.stderr)
-        return 130
+                config = _config_from_flags(args)
+            result = run(config, args.output, **where)
+        print("\n".join(_headline(result)))
     print(f"summary: {result.summary_path}")
     for path in result.figures:
         if path.suffix == ".png":
             print(f"figure:  {path}")
     return 0
+
+
+def _copy_overview(result, folder: str) -> None:
+    import shutil
+    from pathlib import Path
+
+    pngs = [p for p in result.figures if p.suffix == ".png"]
+    source = next((p for p in pngs if p.stem == "overview"), pngs[0] if pngs else None)
+    if source is None:
+        raise ValueError(f"{result.run_dir} has no figure to copy")
+    target = Path(folder) / f"{result.config.name}_overview.png"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(source, target)
+    print(f"copied:  {target}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``policysearch`` command; returns the exit status (2: a user error, 130: Ctrl-C)."""
+    from policysearch.errors import NonFiniteError
+
+    try:
+        return _execute(build_parser().parse_args(argv))
+    except NonFiniteError as exc:
+        print(f"policysearch: error: {exc.problem}; run with --on-divergence stop to record diverged "
+              "repetitions and go on", file=sys.stderr)
+        return 2
+    except (PolicySearchError, ValueError, OSError) as exc:
+        print(f"policysearch: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
+        run_dir = getattr(exc, "run_dir", None)
+        if run_dir is None:
+            print("policysearch: interrupted before a run directory was written; nothing to resume", file=sys.stderr)
+        else:
+            print(f"policysearch: interrupted; every finished round is saved: continue with 'policysearch resume {run_dir}'",
+                  file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,27 +1,34 @@
-"""The loop that joins tasks and optimizers: repetitions, seeds, run directories, reports."""
+"""The loop that joins tasks and optimizers: repetitions, seeds, run directories, reports.
 
-from policysearch.experiments.config import (
-    ExperimentConfig,
-    Setting,
-    load_config,
-    load_preset,
-    preset_names,
-    quick_version,
-)
-from policysearch.experiments.backends import make_backend
-from policysearch.experiments.runner import RunResult, SettingResult, load_run, resume, run
+Names are imported on first use, so ``policysearch --help`` does not pay for numpy's
+neighbours (scipy, matplotlib, gymnasium).
+"""
 
-__all__ = [
-    "ExperimentConfig",
-    "RunResult",
-    "Setting",
-    "SettingResult",
-    "load_config",
-    "load_preset",
-    "load_run",
-    "preset_names",
-    "quick_version",
-    "run",
-    "make_backend",
-    "resume",
-]
+import importlib
+
+_EXPORTS = {
+    "ExperimentConfig": "config",
+    "Setting": "config",
+    "load_config": "config",
+    "load_preset": "config",
+    "preset_names": "config",
+    "quick_version": "config",
+    "make_backend": "backends",
+    "RunResult": "runner",
+    "SettingResult": "runner",
+    "load_run": "runner",
+    "resume": "runner",
+    "run": "runner",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'policysearch.experiments' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"policysearch.experiments.{_EXPORTS[name]}"), name)
+
+
+def __dir__():
+    return __all__

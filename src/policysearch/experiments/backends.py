@@ -22,7 +22,6 @@ from typing import Protocol
 import numpy as np
 
 from policysearch.errors import PolicySearchError
-from policysearch.tasks.base import check_batch, evaluate_seeded
 
 BACKENDS = ("local", "processes", "ray")
 
@@ -57,6 +56,8 @@ def pin_blas_threads() -> None:
 
 def evaluate_chunk(task, thetas: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, float]:
     """``(returns (n,), seconds)`` of one chunk; what a remote call runs."""
+    from policysearch.tasks.base import evaluate_seeded  # here, not at the top: the CLI imports this module
+
     pin_blas_threads()
     start = time.perf_counter()
     returns = evaluate_seeded(task, thetas, seeds)
@@ -115,6 +116,8 @@ class LocalBackend:
     workers = 1
 
     def evaluate(self, task, thetas, seeds):
+        from policysearch.tasks.base import evaluate_seeded
+
         return evaluate_seeded(task, thetas, seeds)
 
     def map(self, fn, items):
@@ -132,7 +135,7 @@ class _RemoteBackend:
 
     name = "remote"
 
-    def __init__(self, workers: int | None, chunk_seconds: float, max_retries: int) -> None:
+    def __init__(self, workers: int | None, chunk_seconds: float, max_retries: int, cost_model=None) -> None:
         if workers is not None and (not isinstance(workers, int) or workers < 1):
             raise ValueError(f"workers must be a positive integer, got {workers!r}")
         if not chunk_seconds > 0:
@@ -143,8 +146,11 @@ class _RemoteBackend:
         self.chunk_seconds, self.max_retries = float(chunk_seconds), max_retries
         self._timings: dict[int, list] = {}  # id(task) -> recent (chunk size, seconds)
         self._tasks: dict[int, object] = {}  # keeps the tasks alive so their ids stay unique
+        self.cost_model = cost_model  # task -> (fixed, per_sample) seconds instead of measured ones
 
     def evaluate(self, task, thetas, seeds):
+        from policysearch.tasks.base import check_batch
+
         thetas, seeds = check_batch(thetas, seeds)
         self._tasks[id(task)] = task
         n = thetas.shape[0]
@@ -161,7 +167,10 @@ class _RemoteBackend:
         return np.concatenate([r[0] for r in results]) if results else np.zeros(0)
 
     def cost(self, task) -> tuple[float, float] | None:
-        """``(fixed, per_sample)`` seconds of a chunk of this task, fitted on its recent chunks."""
+        """``(fixed, per_sample)`` seconds of a chunk of this task: from ``cost_model`` when one
+        was given (deterministic chunking, for tests), else fitted on the task's recent chunks."""
+        if self.cost_model is not None:
+            return self.cost_model(task)
         timings = self._timings.get(id(task))
         return fit_cost(*zip(*timings)) if timings else None
 
@@ -182,8 +191,9 @@ class ProcessBackend(_RemoteBackend):
 
     name = "processes"
 
-    def __init__(self, workers: int | None = None, chunk_seconds: float = 0.1, max_retries: int = 3) -> None:
-        super().__init__(workers, chunk_seconds, max_retries)
+    def __init__(self, workers: int | None = None, chunk_seconds: float = 0.1, max_retries: int = 3,
+                 cost_model=None) -> None:
+        super().__init__(workers, chunk_seconds, max_retries, cost_model)
         self._pool = None
 
     def _executor(self):
@@ -273,8 +283,8 @@ class RayBackend(_RemoteBackend):
     name = "ray"
 
     def __init__(self, workers: int | None = None, address: str | None = None, chunk_seconds: float = 0.1,
-                 max_retries: int = 3) -> None:
-        super().__init__(workers, chunk_seconds, max_retries)
+                 max_retries: int = 3, cost_model=None) -> None:
+        super().__init__(workers, chunk_seconds, max_retries, cost_model)
         ray = _import_ray()
         self._ray = ray
         self._owns_cluster = False

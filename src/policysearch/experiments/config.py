@@ -12,6 +12,7 @@ from policysearch._validation import check_choice
 from policysearch.experiments.function_table import FunctionTable
 
 DIVERGENCE_POLICIES = ("error", "stop")
+RUN_SIZE_FIELDS = ("repetitions", "iterations", "episodes")  # placeholders in preset text (ExperimentConfig.render)
 COMPARISON_METRICS = ("final", "speed")
 
 
@@ -126,6 +127,19 @@ class ExperimentConfig:
     def setting(self, key: str) -> Setting:
         return next(s for s in self.settings if s.key == key)
 
+    def render(self, text: str, keys=None) -> str:
+        """Preset text with ``{repetitions}``, ``{iterations}`` and ``{episodes}`` replaced by what
+        the settings named by ``keys`` (default: all) actually run, so a ``--quick`` or overridden
+        run never reports the preset's full size. A value the settings differ in reads "a-b"."""
+        chosen = [self.setting(k) for k in keys] if keys is not None else list(self.settings)
+        for name in RUN_SIZE_FIELDS:
+            token = "{" + name + "}"
+            if token in text:
+                values = sorted({getattr(s, name) for s in chosen if getattr(s, name) is not None})
+                shown = "n/a" if not values else f"{values[0]:,}" if len(values) == 1 else f"{values[0]:,}-{values[-1]:,}"
+                text = text.replace(token, shown)
+        return text
+
     def to_dict(self) -> dict:
         """Plain data for config.toml (None values dropped: TOML has no null)."""
         return _drop_none(asdict(self))
@@ -133,6 +147,7 @@ class ExperimentConfig:
     @classmethod
     def from_dict(cls, data: dict) -> "ExperimentConfig":
         data = dict(data)
+        data.pop("provenance", None)  # written beside a run's config: which code ran it
         defaults = data.pop("defaults", {})
         _check_keys("experiment", data, cls)
         settings = []
@@ -194,6 +209,19 @@ def load_preset(name: str) -> ExperimentConfig:
 
 
 def load_config(path: str | Path) -> ExperimentConfig:
-    """An experiment from a TOML file of the preset format."""
-    with open(path, "rb") as fh:
-        return ExperimentConfig.from_dict(tomllib.load(fh))
+    """An experiment from a TOML file of the preset format; errors name the file."""
+    from policysearch.errors import PolicySearchError
+
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise PolicySearchError(f"cannot read the config file {str(path)!r}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise PolicySearchError(f"{path}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise PolicySearchError(f"{path}: not a UTF-8 text file (TOML expected): {exc}") from None
+    try:
+        return ExperimentConfig.from_dict(data)
+    except (TypeError, ValueError) as exc:
+        raise PolicySearchError(f"{path}: {exc}") from None

@@ -7,9 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from policysearch.errors import NonFiniteError
-from policysearch.experiments.registry import make_optimizer
+from policysearch.experiments.registry import FUNCTION_NAMES, TASKS, make_optimizer
 from policysearch.experiments.seeding import search_rng
-from policysearch.tasks.functions import FUNCTIONS
 
 # Start points and initial std per function (spec algorithms.md §3.3, §4.5, §5).
 STARTS = {"sphere": (1.0, 1.0), "ellipsoid": (1.0, 1.0), "rosenbrock": (0.0, 0.5), "rastrigin": (3.0, 2.0)}
@@ -30,9 +29,9 @@ class FunctionTable:
     def __post_init__(self) -> None:
         object.__setattr__(self, "functions", tuple(self.functions))
         object.__setattr__(self, "dims", tuple(self.dims))
-        unknown = set(self.functions) - set(FUNCTIONS)
+        unknown = set(self.functions) - set(FUNCTION_NAMES)
         if unknown:
-            raise ValueError(f"function_table: unknown functions {sorted(unknown)}; available: {sorted(FUNCTIONS)}")
+            raise ValueError(f"function_table: unknown functions {sorted(unknown)}; available: {sorted(FUNCTION_NAMES)}")
         for label, spec in self.algorithms.items():
             if "optimizer" not in spec:
                 raise ValueError(f"function_table algorithm {label!r} needs an 'optimizer' name")
@@ -40,7 +39,7 @@ class FunctionTable:
 
 def evaluations_to_target(optimizer: str, options: dict, function: str, dim: int, target: float, budget: int, rng) -> float:
     """Evaluations until the best sample of an iteration has ``f < target``; inf if not within ``budget``."""
-    task = FUNCTIONS[function](dim)
+    task = TASKS[function](dim)
     x0, sigma0 = STARTS[function]
     opt = make_optimizer(optimizer, options, dim, x0, sigma0)
     used = 0

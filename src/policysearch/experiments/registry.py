@@ -2,50 +2,107 @@
 
 from __future__ import annotations
 
+import importlib
 import inspect
-from dataclasses import fields
+from collections.abc import MutableMapping
+from dataclasses import asdict, fields
 
 import numpy as np
 
-from policysearch.search.cmaes import CMAES, CMAESConfig
-from policysearch.search.finite_differences import FiniteDifferences, FiniteDifferencesConfig
-from policysearch.search.nes import SNES, XNES, SNESConfig, XNESConfig
-from policysearch.search.pgpe import PGPE, PGPEConfig
-from policysearch.search.policy_gradient import PolicyGradient, PolicyGradientConfig
-from policysearch.search.reps import REPS, REPSConfig
-from policysearch.search.step_based import (
-    GaussianActionNoise,
-    HeldActionNoise,
-    StateDependentExploration,
-    StepENAC,
-    StepENACConfig,
-    StepREINFORCE,
-    StepREINFORCEConfig,
-)
-from policysearch.search.weighted import PIBB, RWR, PIBBConfig, PoWER, PoWERConfig, RWRConfig
-from policysearch.tasks.ball_throw import BallThrow
-from policysearch.tasks.cartpole import CartPoleBalance
-from policysearch.tasks.functions import FUNCTIONS
+from policysearch._validation import as_float_array
 
-TASKS = {"ball-throw": BallThrow, "cart-pole": CartPoleBalance, **FUNCTIONS}
-OPTIMIZERS = {
-    "policy-gradient": (PolicyGradient, PolicyGradientConfig),
-    "pgpe": (PGPE, PGPEConfig),
-    "xnes": (XNES, XNESConfig),
-    "snes": (SNES, SNESConfig),
-    "finite-differences": (FiniteDifferences, FiniteDifferencesConfig),
-    "cmaes": (CMAES, CMAESConfig),
-    "reps": (REPS, REPSConfig),
-    "rwr": (RWR, RWRConfig),
-    "power": (PoWER, PoWERConfig),
-    "pibb": (PIBB, PIBBConfig),
-}
 
+class LazyRegistry(MutableMapping):
+    """``name -> object``, where an entry given as ``"module:attr"`` (or a tuple of them) is
+    imported on first use: the CLI lists and parses names without importing scipy, gymnasium
+    or matplotlib. Entries set as objects (a user's own task) are kept as they are."""
+
+    def __init__(self, entries: dict) -> None:
+        self._entries = dict(entries)
+
+    @staticmethod
+    def _load(spec):
+        if isinstance(spec, tuple):
+            return tuple(LazyRegistry._load(part) for part in spec)
+        if isinstance(spec, str):
+            module, _, attr = spec.partition(":")
+            return getattr(importlib.import_module(module), attr)
+        return spec
+
+    def __getitem__(self, name):
+        value = self._entries[name]
+        if isinstance(value, (str, tuple)):
+            value = self._entries[name] = self._load(value)
+        return value
+
+    def __setitem__(self, name, value) -> None:
+        self._entries[name] = value
+
+    def __delitem__(self, name) -> None:
+        del self._entries[name]
+
+    def __iter__(self):
+        return iter(self._entries)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+
+def _pair(module: str, name: str) -> tuple[str, str]:
+    return f"policysearch.search.{module}:{name}", f"policysearch.search.{module}:{name}Config"
+
+
+FUNCTION_NAMES = ("sphere", "ellipsoid", "rosenbrock", "rastrigin")  # policysearch.tasks.functions.FUNCTIONS
+TASKS = LazyRegistry({
+    "ball-throw": "policysearch.tasks.ball_throw:BallThrow",
+    "cart-pole": "policysearch.tasks.cartpole:CartPoleBalance",
+    **{name: f"policysearch.tasks.functions:{name.capitalize()}" for name in FUNCTION_NAMES},
+})
+OPTIMIZERS = LazyRegistry({
+    "policy-gradient": _pair("policy_gradient", "PolicyGradient"),
+    "pgpe": _pair("pgpe", "PGPE"),
+    "xnes": _pair("nes", "XNES"),
+    "snes": _pair("nes", "SNES"),
+    "finite-differences": _pair("finite_differences", "FiniteDifferences"),
+    "cmaes": _pair("cmaes", "CMAES"),
+    "reps": _pair("reps", "REPS"),
+    "rwr": _pair("weighted", "RWR"),
+    "power": _pair("weighted", "PoWER"),
+    "pibb": _pair("weighted", "PIBB"),
+})
 
 # Step-based learners explore in action space inside the episode; they run on tasks that
 # expose ``controller`` and ``run(policy, n_episodes, rng)`` (the cart-pole), via ``iterate``.
-STEP_LEARNERS = {"reinforce": (StepREINFORCE, StepREINFORCEConfig), "enac": (StepENAC, StepENACConfig)}
-EXPLORERS = {"gaussian": GaussianActionNoise, "held": HeldActionNoise, "sde": StateDependentExploration}
+STEP_LEARNERS = LazyRegistry({
+    "reinforce": ("policysearch.search.step_based:StepREINFORCE", "policysearch.search.step_based:StepREINFORCEConfig"),
+    "enac": ("policysearch.search.step_based:StepENAC", "policysearch.search.step_based:StepENACConfig"),
+})
+EXPLORERS = LazyRegistry({
+    "gaussian": "policysearch.search.step_based:GaussianActionNoise",
+    "held": "policysearch.search.step_based:HeldActionNoise",
+    "sde": "policysearch.search.step_based:StateDependentExploration",
+})
+
+# The option that sets each optimizer's rollouts per iteration, and how many rollouts one unit
+# of it costs: PGPE counts antithetic pairs (2 rollouts each, symmetric or not).
+_BATCH_OPTION = {"policy-gradient": ("n_samples", 1), "pgpe": ("n_pairs", 2), "xnes": ("population_size", 1),
+                 "snes": ("population_size", 1), "finite-differences": ("n_samples", 1),
+                 "cmaes": ("population_size", 1), "reps": ("n_samples", 1), "rwr": ("n_samples", 1),
+                 "power": ("n_samples", 1), "pibb": ("n_samples", 1), "reinforce": ("n_episodes", 1),
+                 "enac": ("n_episodes", 1)}
+
+
+def rollouts_option(optimizer: str, rollouts: int) -> dict:
+    """The optimizer option meaning ``rollouts`` rollouts (episodes) per iteration, e.g.
+    ``{"n_pairs": 25}`` for PGPE and 50 rollouts. Raises ``ValueError`` if it cannot be met."""
+    if optimizer not in _BATCH_OPTION:
+        raise ValueError(f"unknown optimizer {optimizer!r}; available: {', '.join(_BATCH_OPTION)}")
+    name, per_unit = _BATCH_OPTION[optimizer]
+    if isinstance(rollouts, bool) or not isinstance(rollouts, (int, np.integer)) or rollouts < per_unit:
+        raise ValueError(f"rollouts per iteration must be an integer >= {per_unit} for {optimizer}, got {rollouts!r}")
+    if rollouts % per_unit:
+        raise ValueError(f"{optimizer} evaluates antithetic pairs: rollouts per iteration must be even, got {rollouts}")
+    return {name: int(rollouts) // per_unit}
 
 
 def make_task(name: str, options: dict):
@@ -90,9 +147,10 @@ def restore_optimizer(name: str, state: dict, task=None):
 
 
 def _vector(name: str, value, dim: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    expected = f"a number or a list of {dim} numbers (the task's dim)"
+    arr = as_float_array(name, value, expected)
     if arr.shape not in ((), (dim,)):
-        raise ValueError(f"{name} must be a number or a list of {dim} numbers (the task's dim), got shape {arr.shape}")
+        raise ValueError(f"{name} must be {expected}, got shape {arr.shape}")
     return np.broadcast_to(arr, (dim,)).copy()
 
 
@@ -113,3 +171,36 @@ def _make_step_learner(name: str, options: dict, dim: int, initial_mean, initial
     if unknown:
         raise ValueError(f"optimizer {name!r}: unknown options {sorted(unknown)}; allowed: {allowed}")
     return cls(controller, _vector("initial_mean", initial_mean, dim), explorer, config_cls(**options))
+
+
+_TOML_SCALARS = (bool, int, float, str)
+
+
+def _tomlable(value) -> bool:
+    if isinstance(value, (list, tuple)):
+        return all(isinstance(v, _TOML_SCALARS) for v in value)
+    return isinstance(value, _TOML_SCALARS)
+
+
+def task_options_used(name: str, options: dict, task) -> dict:
+    """Every constructor option the task ran with: ``options`` over the defaults (for a task
+    configured by keyword overrides of a dataclass ``task.config``, that dataclass's fields)."""
+    used = {}
+    for param, spec in inspect.signature(type(task)).parameters.items():
+        if spec.default is not inspect.Parameter.empty and spec.default is not None and _tomlable(spec.default):
+            used[param] = list(spec.default) if isinstance(spec.default, tuple) else spec.default
+        if spec.kind is inspect.Parameter.VAR_KEYWORD and hasattr(getattr(task, "config", None), "__dataclass_fields__"):
+            used.update({k: v for k, v in asdict(task.config).items() if v is not None and _tomlable(v)})
+    return {**used, **options}
+
+
+def optimizer_options_used(name: str, options: dict) -> dict:
+    """Every hyperparameter the optimizer ran with: ``options`` over its config's defaults (None
+    defaults, which the optimizer derives from the task, stay out: TOML has no null)."""
+    registry = STEP_LEARNERS if name in STEP_LEARNERS else OPTIMIZERS
+    own = {k: v for k, v in options.items() if k not in ("exploration", "exploration_options")}
+    config = registry[name][1](**own)
+    used = {k: v for k, v in asdict(config).items() if v is not None}
+    if name in STEP_LEARNERS:
+        used["exploration"] = "gaussian"
+    return {**used, **options}

@@ -1,9 +1,11 @@
-"""The run directory on disk: creation and atomic writes."""
+"""The run directory on disk: creation, atomic writes and the one-writer lock."""
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import os
+import subprocess
 import tempfile
 from pathlib import Path
 
@@ -25,6 +27,35 @@ def atomic_write(path: Path, data: bytes) -> None:
         raise
 
 
+def provenance() -> dict:
+    """What code made a run: the package version and, in a git checkout, the commit (and
+    whether the work tree had uncommitted changes)."""
+    from policysearch import __version__
+
+    info = {"policysearch_version": __version__}
+    source = Path(__file__).resolve().parent
+    if "site-packages" in source.parts:  # an installed copy: a repository around it is not its source
+        return info
+    try:
+        git = ["git", "-C", str(source)]
+        commit = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        if commit.returncode == 0:
+            info["git_commit"] = commit.stdout.strip()
+            dirty = subprocess.run([*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                                   text=True, timeout=5)
+            info["git_dirty"] = bool(dirty.stdout.strip())
+    except (OSError, subprocess.SubprocessError):  # no git: the version alone
+        pass
+    return info
+
+
+def config_toml(config) -> bytes:
+    """``config.toml``: the experiment exactly as it runs, and the code that runs it."""
+    import tomli_w
+
+    return tomli_w.dumps({**config.to_dict(), "provenance": provenance()}).encode()
+
+
 def make_run_dir(output: str | Path, name: str) -> Path:
     """Create ``output/<name>-<timestamp>`` and prove it is writable, before any computation."""
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -44,3 +75,41 @@ def make_run_dir(output: str | Path, name: str) -> Path:
     except OSError as exc:
         raise PolicySearchError(f"cannot write the output directory {str(base)!r}: {exc.strerror or exc}") from None
     return run_dir
+
+
+LOCK_FILE = ".lock"
+
+
+def _try_lock(fd: int) -> bool:
+    """Take an exclusive OS lock on ``fd`` without waiting; False if another process holds it."""
+    import fcntl  # POSIX; flock locks the open file description, so worker processes do not share it
+
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
+@contextlib.contextmanager
+def locked_run_dir(run_dir: Path):
+    """Hold ``run_dir/.lock`` while writing the run directory: one writer at a time.
+
+    An OS file lock, so it dies with its holder: a SIGKILLed run leaves no stale lock and
+    can be resumed at once. A second writer gets a ``PolicySearchError`` naming the holder's PID.
+    """
+    path = Path(run_dir) / LOCK_FILE
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise PolicySearchError(f"cannot lock the run directory {str(run_dir)!r}: {exc.strerror or exc}") from None
+    try:
+        if not _try_lock(fd):
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            raise PolicySearchError(f"{run_dir} is being written by another policysearch process (PID {holder}); "
+                                    "wait for it to finish, or stop it and then resume")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # closing the descriptor releases the lock

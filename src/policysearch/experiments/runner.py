@@ -25,26 +25,30 @@ whichever process advances them.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import tomli_w
-from tqdm import tqdm
 
 from policysearch.errors import NonFiniteError, PolicySearchError
 from policysearch.experiments.backends import EvaluationError, LocalBackend, make_backend
 from policysearch.experiments.config import ExperimentConfig, Setting, load_config
 from policysearch.experiments.function_table import cell_row, function_table_markdown, run_cell, table_cells
-from policysearch.experiments.registry import make_optimizer, make_task, restore_optimizer
-from policysearch.experiments.report import write_report
-from policysearch.experiments.rundir import atomic_write, make_run_dir
+from policysearch.experiments.registry import (
+    make_optimizer,
+    make_task,
+    optimizer_options_used,
+    restore_optimizer,
+    task_options_used,
+)
+from policysearch.experiments.rundir import atomic_write, config_toml, locked_run_dir, make_run_dir
 from policysearch.experiments.seeding import sample_seeds, search_rng
 from policysearch.tasks.base import evaluate_seeded
 
@@ -182,7 +186,8 @@ def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_diverge
         returns = update()
     except NonFiniteError as exc:
         if on_divergence == "error":
-            raise NonFiniteError(f"setting {setting.key!r}, repetition {job.repetition}, iteration {it}: {exc}") from None
+            raise NonFiniteError(f"setting {setting.key!r}, repetition {job.repetition}, iteration {it}: {exc.problem}",
+                                 "run with on_divergence = 'stop' to record diverged repetitions and go on") from None
         job.diverged_at, job.done = it, True
         return
     job.episodes += int(returns.shape[0])
@@ -194,11 +199,14 @@ def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_diverge
 
 
 def run_segment(work):
-    """What a worker runs for ``parallel="jobs"``: ``(jobs, rows, seconds)`` after advancing."""
+    """What a worker runs for ``parallel="jobs"``: ``(jobs, rows, seconds, divergence error or None)``."""
     jobs, settings, n_iterations, on_divergence = work
     start = time.perf_counter()
-    rows = advance(jobs, settings, n_iterations, evaluate_seeded, on_divergence)
-    return jobs, rows, time.perf_counter() - start
+    try:
+        rows, error = advance(jobs, settings, n_iterations, evaluate_seeded, on_divergence), None
+    except NonFiniteError as exc:  # handed back as data: the main process raises it as a local run would
+        rows, error = [], exc
+    return jobs, rows, time.perf_counter() - start, error
 
 
 def _run_cell(work):
@@ -288,20 +296,37 @@ def _restore_jobs(state: dict, config: ExperimentConfig, path: Path) -> list[Job
 
 
 # ---- the loop -----------------------------------------------------------------------------------
-def check_settings(config: ExperimentConfig) -> None:
-    """Build every setting's task (kept for the run) and optimizer once, so bad options fail before any output."""
+def check_settings(config: ExperimentConfig) -> ExperimentConfig:
+    """Build every setting's task (kept for the run) and optimizer once, so bad options fail
+    before any output; returns the config with every option the run uses written out."""
+    settings = []
     for setting in config.settings:
         try:
             task = task_for(setting)
             make_optimizer(setting.optimizer, setting.optimizer_options, task.dim, setting.initial_mean, setting.std(), task)
+            settings.append(replace(setting, task_options=task_options_used(setting.task, setting.task_options, task),
+                                    optimizer_options=optimizer_options_used(setting.optimizer, setting.optimizer_options)))
         except (TypeError, ValueError) as exc:
             raise ValueError(f"setting {setting.key!r}: {exc}") from None
+    return replace(config, settings=tuple(settings))
 
 
 def _backend(backend, workers, ray_address, chunk_seconds):
     if backend is None or isinstance(backend, str):
         return make_backend(backend or "local", workers, ray_address, chunk_seconds), True
     return backend, False  # the caller's: not closed here
+
+
+@contextlib.contextmanager
+def _writing(run_dir: Path):
+    """The one writer of ``run_dir`` (lock); Ctrl-C becomes ``RunInterrupted`` naming it."""
+    with locked_run_dir(run_dir):
+        try:
+            yield
+        except RunInterrupted:
+            raise
+        except KeyboardInterrupt:
+            raise RunInterrupted(run_dir) from None
 
 
 def run(config: ExperimentConfig, output: str | Path = "runs", show_progress: bool | None = None, *,
@@ -312,14 +337,16 @@ def run(config: ExperimentConfig, output: str | Path = "runs", show_progress: bo
     ``backend``: "local" | "processes" | "ray" or a backend object; ``parallel``: see the module
     docstring. The numbers are the same for every backend, worker count and mode.
     """
-    check_settings(config)
+    config = check_settings(config)
     if parallel not in PARALLEL_MODES:
         raise ValueError(f"parallel must be one of {', '.join(PARALLEL_MODES)}, got {parallel!r}")
     backend, owned = _backend(backend, workers, ray_address, chunk_seconds)  # fails (e.g. Ray missing) before any output
     try:
         run_dir = make_run_dir(output, config.name)
-        atomic_write(run_dir / "config.toml", tomli_w.dumps(config.to_dict()).encode())
-        return _execute(run_dir, config, _fresh_start(run_dir, config), {}, backend, parallel, segment_seconds, show_progress)
+        with _writing(run_dir):
+            atomic_write(run_dir / "config.toml", config_toml(config))
+            return _execute(run_dir, config, _fresh_start(run_dir, config), {}, backend, parallel, segment_seconds,
+                            show_progress)
     finally:
         if owned:
             backend.close()
@@ -331,37 +358,38 @@ def resume(run_dir: str | Path, show_progress: bool | None = None, *, backend="l
     """Continue a run from its last checkpoint; finishes with exactly the numbers of an uninterrupted run.
 
     Rows of metrics.csv past the checkpoint are cut off (they are recomputed, identically);
-    the backend may differ from the one the run started with.
+    the backend may differ from the one the run started with. Refuses (``PolicySearchError``)
+    while another process writes the run directory.
     """
     run_dir = Path(run_dir)
-    config = _read_config(run_dir)
-    check_settings(config)
+    config = check_settings(_read_config(run_dir))
     if not (run_dir / "metrics.csv").exists():
         raise PolicySearchError(f"{run_dir} has no metrics.csv: it is not a run directory written by policysearch")
-    state = _read_state(run_dir)  # before touching anything: a corrupted checkpoint changes nothing
-    path = run_dir / "checkpoints" / STATE_FILE
-    if state is None:
-        jobs, cells, keep = None, {}, 0
-    else:
-        jobs = _restore_jobs(state, config, path)
-        cells = {tuple(_cell_key(k)): v for k, v in state.get("cells", {}).items()}
-        keep = int(state["metrics_bytes"])
-        if (run_dir / "metrics.csv").stat().st_size < keep:
-            raise PolicySearchError(f"metrics.csv in {run_dir} is shorter than checkpoint {path} records; "
-                                    f"delete {path} to start the run again from the beginning")
-    backend, owned = _backend(backend, workers, ray_address, chunk_seconds)
-    try:
-        for stale in (run_dir / "checkpoints").glob(".*.tmp"):  # an atomic write that a kill interrupted
-            stale.unlink(missing_ok=True)
-        if jobs is None:
-            jobs = _fresh_start(run_dir, config)
+    with _writing(run_dir):
+        state = _read_state(run_dir)  # before touching anything: a corrupted checkpoint changes nothing
+        path = run_dir / "checkpoints" / STATE_FILE
+        if state is None:
+            jobs, cells, keep = None, {}, 0
         else:
-            with open(run_dir / "metrics.csv", "r+b") as fh:
-                fh.truncate(keep)
-        return _execute(run_dir, config, jobs, cells, backend, parallel, segment_seconds, show_progress)
-    finally:
-        if owned:
-            backend.close()
+            jobs = _restore_jobs(state, config, path)
+            cells = {tuple(_cell_key(k)): v for k, v in state.get("cells", {}).items()}
+            keep = int(state["metrics_bytes"])
+            if (run_dir / "metrics.csv").stat().st_size < keep:
+                raise PolicySearchError(f"metrics.csv in {run_dir} is shorter than checkpoint {path} records; "
+                                        f"delete {path} to start the run again from the beginning")
+        backend, owned = _backend(backend, workers, ray_address, chunk_seconds)
+        try:
+            for stale in (run_dir / "checkpoints").glob(".*.tmp"):  # an atomic write that a kill interrupted
+                stale.unlink(missing_ok=True)
+            if jobs is None:
+                jobs = _fresh_start(run_dir, config)
+            else:
+                with open(run_dir / "metrics.csv", "r+b") as fh:
+                    fh.truncate(keep)
+            return _execute(run_dir, config, jobs, cells, backend, parallel, segment_seconds, show_progress)
+        finally:
+            if owned:
+                backend.close()
 
 
 def _fresh_start(run_dir: Path, config: ExperimentConfig) -> list[Job]:
@@ -399,11 +427,12 @@ def _execute(run_dir, config, jobs, cells, backend, parallel, segment_seconds, s
     remote = not isinstance(backend, LocalBackend)
     try:
         _loop(jobs, cells, todo, settings, table, config, journal, backend, remote, parallel, segment_seconds, show_progress)
-    except EvaluationError as exc:
-        raise EvaluationError(f"{exc}. The iterations finished before it are saved in {run_dir}; fix the task, "
-                              f"then continue with: policysearch resume {run_dir}") from None
-    except KeyboardInterrupt:
-        raise RunInterrupted(run_dir) from None
+    except (EvaluationError, NonFiniteError) as exc:
+        journal.close()
+        saved = f"the iterations finished before it are saved in {run_dir}{_report_partial(run_dir, config)}"
+        if isinstance(exc, NonFiniteError):
+            raise NonFiniteError(f"{exc.problem}; {saved}", exc.remedy) from None
+        raise EvaluationError(f"{exc}. {saved}; fix the task, then continue with: policysearch resume {run_dir}") from None
     finally:
         journal.close()
     _sort_metrics(run_dir, settings)
@@ -412,8 +441,34 @@ def _execute(run_dir, config, jobs, cells, backend, parallel, segment_seconds, s
         rows = [cell_row(table, c, cells[c]) for c in table_cells(table)]
         result.function_table = function_table_markdown(table, rows)
         atomic_write(run_dir / "function_table.md", result.function_table.encode())
-    write_report(result)
+    _write_report(result, show_progress)
     return result
+
+
+def _report_partial(run_dir: Path, config: ExperimentConfig) -> str:
+    """Figures and summary.md of what the checkpoint holds (a run stopped by an error); the
+    words to add to the error message. metrics.csv stays unsorted: the checkpoint names its bytes."""
+    try:
+        _write_report(load_run(run_dir), False)
+    except Exception as exc:  # the first error is the one to report
+        return f" (summary.md could not be written: {type(exc).__name__}: {exc})"
+    return ", with figures and summary.md of them"
+
+
+def _write_report(result: RunResult, show_progress: bool | None) -> None:
+    """Figures and summary.md, with a second progress stage (drawing takes seconds)."""
+    from tqdm import tqdm
+
+    from policysearch.experiments.report import write_report
+
+    disable = not show_progress if show_progress is not None else None  # None: a bar only on a TTY
+    with tqdm(desc=f"{result.config.name} report", disable=disable, leave=False,
+              bar_format="{desc}: {n_fmt}/{total_fmt} files [{elapsed}] {postfix}") as bar:
+        def progress(done: int, total: int, name: str) -> None:
+            bar.total, bar.n = total, done
+            bar.set_postfix_str(name, refresh=True)
+
+        write_report(result, progress=progress)
 
 
 def _loop(jobs, cells, todo, settings, table, config, journal, backend, remote, parallel, segment_seconds,
@@ -427,7 +482,11 @@ def _loop(jobs, cells, todo, settings, table, config, journal, backend, remote, 
         bar.total, bar.n = expected + n_cells, done + len(cells)
         bar.refresh()
 
-    with tqdm(total=_progress(jobs, settings)[1] + n_cells, desc=config.name, unit="it", disable=disable) as bar:
+    from tqdm import tqdm
+
+    unit = "iterations" + (" and test-function runs" if n_cells else "")
+    with tqdm(total=_progress(jobs, settings)[1] + n_cells, desc=config.name, disable=disable,
+              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} " + unit + " [{elapsed}<{remaining}]{postfix}") as bar:
         show(bar)
         while any(not j.done for j in jobs):
             active = [j for j in jobs if not j.done]
@@ -475,7 +534,9 @@ def _jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds)
         work.append((group, settings, n, on_divergence))
     rows = []
     by_key = {(j.setting_index, j.repetition): k for k, j in enumerate(jobs)}
-    for (group, _, n, _), (advanced, group_rows, seconds) in zip(work, backend.map(run_segment, work)):
+    for (group, _, n, _), (advanced, group_rows, seconds, error) in zip(work, backend.map(run_segment, work)):
+        if error is not None:
+            raise error
         per_job = seconds / max(n * len(group), 1)
         for job in advanced:
             job.seconds_per_iteration = per_job
@@ -499,17 +560,23 @@ def _sort_metrics(run_dir: Path, settings) -> None:
 
 
 def _read_config(run_dir: Path) -> ExperimentConfig:
-    import tomllib
-
+    if not (run_dir / "config.toml").is_file():
+        raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory: it has no config.toml "
+                                "(give a directory that policysearch run or reproduce wrote)")
     try:
         return load_config(run_dir / "config.toml")
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory (config.toml): {exc}") from None
+    except PolicySearchError as exc:
+        raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory: {exc}") from None
 
 
-def _result_from_disk(run_dir: Path, config: ExperimentConfig, jobs: list[Job] | None) -> RunResult:
+def _result_from_disk(run_dir: Path, config: ExperimentConfig, jobs: list[Job] | None,
+                      committed_bytes: int | None = None) -> RunResult:
+    """Results from metrics.csv, read up to ``committed_bytes`` (what the checkpoint covers: rows a
+    kill left past it, perhaps half-written, are not results)."""
     try:
-        rows = list(csv.DictReader(open(run_dir / "metrics.csv", newline="")))
+        with open(run_dir / "metrics.csv", "rb") as fh:
+            text = fh.read(committed_bytes if committed_bytes is not None else -1).decode()
+        rows = list(csv.DictReader(io.StringIO(text, newline="")))
     except OSError as exc:
         raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory (metrics.csv): {exc}") from None
     results = {}
@@ -536,5 +603,18 @@ def load_run(run_dir: str | Path) -> RunResult:
     run_dir = Path(run_dir)
     config = _read_config(run_dir)
     state = _read_state(run_dir)
-    jobs = _restore_jobs(state, config, run_dir / "checkpoints" / STATE_FILE) if state is not None else None
-    return _result_from_disk(run_dir, config, jobs)
+    if state is None:
+        return _result_from_disk(run_dir, config, None)
+    jobs = _restore_jobs(state, config, run_dir / "checkpoints" / STATE_FILE)
+    return _result_from_disk(run_dir, config, jobs, int(state["metrics_bytes"]))
+
+
+def rewrite_report(run_dir: str | Path, show_progress: bool | None = None) -> RunResult:
+    """Redraw figures/ and summary.md of a run directory from what it holds on disk; refuses
+    (``PolicySearchError``) while a run or resume writes it."""
+    run_dir = Path(run_dir)
+    _read_config(run_dir)  # a directory that is no run gets no lock file
+    with _writing(run_dir):
+        result = load_run(run_dir)
+        _write_report(result, show_progress)
+    return result

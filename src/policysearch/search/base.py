@@ -58,12 +58,13 @@ def handle_nonfinite(returns: np.ndarray, policy: str, penalty: float | None) ->
         return returns
     if policy == "raise":
         raise NonFiniteError(
-            f"{int(bad.sum())} of {returns.size} returns are NaN or infinite; "
-            "construct the optimizer with nonfinite='penalty' to replace them by a penalty"
+            f"{int(bad.sum())} of {returns.size} returns are NaN or infinite",
+            "construct the optimizer with nonfinite='penalty' to replace them by a penalty",
         )
     if penalty is None:
         if bad.all():
-            raise NonFiniteError("every return of the batch is NaN or infinite: no finite return to use as penalty")
+            raise NonFiniteError("every return of the batch is NaN or infinite: no finite return to use as penalty",
+                                 "give an explicit penalty (a finite number below any return the task gives)")
         penalty = float(np.min(returns[~bad]))
     return np.where(bad, penalty, returns)
 
@@ -72,4 +73,4 @@ def check_finite_state(name: str, **arrays: np.ndarray) -> None:
     """Raise ``NonFiniteError`` naming the optimizer and the arrays that left the finite range."""
     bad = [key for key, value in arrays.items() if not np.all(np.isfinite(value))]
     if bad:
-        raise NonFiniteError(f"{name} diverged: {', '.join(bad)} became NaN or infinite (try a smaller learning rate)")
+        raise NonFiniteError(f"{name} diverged: {', '.join(bad)} became NaN or infinite", "try a smaller learning rate")

@@ -1,0 +1,182 @@
+"""The command as a user meets it: fast start, flags over config files, one-line errors that name
+the remedy, interruptions that name the real run directory, and a config.toml that holds every
+value that ran."""
+
+import csv
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+import tomli_w
+
+import policysearch
+from policysearch.cli import main
+from policysearch.experiments import ExperimentConfig, Setting, load_config, load_preset, quick_version, run
+from policysearch.experiments.registry import OPTIMIZERS, STEP_LEARNERS, rollouts_option
+
+
+def one_line_error(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("policysearch: "), err
+    assert "Traceback" not in err
+    return err.strip()
+
+
+def metrics(run_dir: Path) -> list[dict]:
+    return list(csv.DictReader(open(run_dir / "metrics.csv")))
+
+
+def test_parsing_imports_no_heavy_module():
+    code = ("import sys; import policysearch.cli as c; c.build_parser(); c.main(['list']); "
+            "print(sorted(m for m in ('matplotlib', 'scipy', 'gymnasium', 'tqdm', 'policysearch.search') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
+
+
+def test_version_flag_and_version_in_config(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"policysearch {policysearch.__version__}"
+    assert main(["run", "--learn-std", "--iterations", "2", "--repetitions", "1", "--output", str(tmp_path), "--no-progress"]) == 0
+    (run_dir,) = tmp_path.iterdir()
+    written = tomllib.loads((run_dir / "config.toml").read_text())
+    assert written["provenance"]["policysearch_version"] == policysearch.__version__
+    options = written["settings"][0]["optimizer_options"]
+    assert options["learn_std"] is True and options["learning_rate"] == 0.1 and options["n_samples"] == 50  # defaults that ran
+    repo = Path(policysearch.__file__).resolve().parents[2]
+    if (repo / ".git").exists():  # a checkout: the commit that ran
+        head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+        assert written["provenance"]["git_commit"] == head
+    assert load_config(run_dir / "config.toml").settings[0].optimizer_options == options  # and it runs again as is
+
+
+@pytest.mark.parametrize("name", [*OPTIMIZERS, *STEP_LEARNERS])
+def test_every_optimizer_runs_its_default_options_written_out_unchanged(name, tmp_path):
+    task = "cart-pole" if name in STEP_LEARNERS else "ball-throw"
+    config = ExperimentConfig(name="d", settings=(Setting(key="s", task=task, optimizer=name, initial_std=1.0,
+                                                          iterations=2, repetitions=1),))
+    first = run(config, tmp_path / "a", show_progress=False)
+    again = run(load_config(first.run_dir / "config.toml"), tmp_path / "b", show_progress=False)
+    assert (first.run_dir / "metrics.csv").read_bytes() == (again.run_dir / "metrics.csv").read_bytes()
+    assert first.config.settings[0].optimizer_options  # the defaults are spelled out
+
+
+@pytest.mark.parametrize("name", [*OPTIMIZERS, *STEP_LEARNERS])
+def test_samples_means_rollouts_per_iteration_for_every_optimizer(name, tmp_path):
+    task = "cart-pole" if name in STEP_LEARNERS else "ball-throw"
+    assert main(["run", "--optimizer", name, "--task", task, "--samples", "12", "--std", "1", "--iterations", "2",
+                 "--repetitions", "1", "--output", str(tmp_path), "--no-progress"]) == 0
+    (run_dir,) = tmp_path.iterdir()
+    assert [int(r["episodes"]) for r in metrics(run_dir)] == [12, 24]
+
+
+def test_an_odd_rollout_count_for_antithetic_pairs_is_refused(capsys, tmp_path):
+    assert rollouts_option("pgpe", 50) == {"n_pairs": 25}
+    assert main(["run", "--optimizer", "pgpe", "--samples", "51", "--output", str(tmp_path)]) == 2
+    assert "rollouts per iteration must be even, got 51" in one_line_error(capsys)
+    assert not tmp_path.exists() or not any(tmp_path.iterdir())
+
+
+def test_flags_override_a_config_file(tmp_path):
+    config = ExperimentConfig(name="file", settings=(
+        Setting(key="a", initial_std=5.0, iterations=20, repetitions=3, optimizer_options={"learning_rate": 0.4, "n_samples": 10}),
+        Setting(key="b", initial_std=5.0, iterations=20, repetitions=3, optimizer_options={"baseline": "mean", "n_samples": 10}),
+    ))
+    path = tmp_path / "ok.toml"
+    path.write_text(tomli_w.dumps(config.to_dict()))
+    assert main(["run", "--config", str(path), "--iterations", "3", "--optimizer", "xnes", "--seed", "7",
+                 "--output", str(tmp_path / "out"), "--no-progress"]) == 0
+    (run_dir,) = (tmp_path / "out").iterdir()
+    ran = load_config(run_dir / "config.toml")
+    assert ran.name == "file" and [(s.optimizer, s.iterations, s.seed, s.repetitions) for s in ran.settings] == [("xnes", 3, 7, 3)] * 2
+    assert "learning_rate" not in ran.settings[0].optimizer_options or ran.settings[0].optimizer_options["learning_rate"] != 0.4
+    assert {int(r["iteration"]) for r in metrics(run_dir)} == {0, 1, 2}
+
+
+def test_config_file_errors_name_the_file(tmp_path, capsys):
+    bad = tmp_path / "broken.toml"
+    bad.write_text('name = "x"\n[[settings]\nkey = 1\n')
+    assert main(["run", "--config", str(bad), "--output", str(tmp_path / "out")]) == 2
+    err = one_line_error(capsys)
+    assert str(bad) in err and "line 2" in err
+    assert main(["run", "--config", str(tmp_path / "missing.toml"), "--output", str(tmp_path / "out")]) == 2
+    assert "missing.toml" in one_line_error(capsys)
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text('name = "x"\nsetings = []\n')
+    assert main(["run", "--config", str(unknown), "--output", str(tmp_path / "out")]) == 2
+    assert str(unknown) in one_line_error(capsys)
+
+
+def test_divergence_names_the_cli_remedy_and_the_summary_is_written(tmp_path, capsys):
+    args = ["run", "--baseline", "none", "--variance", "5", "--learning-rate", "0.1",  # repetition 9 diverges
+            "--output", str(tmp_path), "--no-progress"]
+    assert main(args) == 2
+    err = one_line_error(capsys)
+    assert "--on-divergence stop" in err and "nonfinite" not in err and "construct the optimizer" not in err
+    (run_dir,) = tmp_path.iterdir()
+    assert str(run_dir) in err
+    summary = (run_dir / "summary.md").read_text()  # the iterations before the error, reported
+    assert "| `run` |" in summary and len(metrics(run_dir)) >= 2
+    assert main([*args, "--on-divergence", "stop"]) == 0  # the remedy works
+    assert "diverged" in capsys.readouterr().out
+
+
+def test_ctrl_c_during_start_up_is_one_line(monkeypatch, capsys, tmp_path):
+    from policysearch.experiments import config as config_module
+
+    def interrupted(name):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(config_module, "load_preset", interrupted)
+    assert main(["reproduce", "hw5", "--output", str(tmp_path)]) == 130
+    assert "interrupted before a run directory was written" in one_line_error(capsys)
+
+
+def test_ctrl_c_while_figures_are_written_names_the_run_directory(monkeypatch, capsys, tmp_path):
+    from policysearch.experiments import report
+
+    def interrupted(run, progress=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "write_report", interrupted)
+    assert main(["run", "--iterations", "2", "--repetitions", "1", "--output", str(tmp_path), "--no-progress"]) == 130
+    (run_dir,) = tmp_path.iterdir()
+    assert f"continue with 'policysearch resume {run_dir}'" in one_line_error(capsys)
+    monkeypatch.undo()
+    assert main(["resume", str(run_dir), "--no-progress"]) == 0
+    assert (run_dir / "summary.md").exists()
+
+
+def test_main_job_prints_its_headline_table(tmp_path, capsys):
+    assert main(["run", "--baseline", "mean", "--learning-rate", "0.4", "--iterations", "5", "--repetitions", "2",
+                 "--output", str(tmp_path), "--no-progress"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split()[:2] == ["setting", "repetitions"]
+    key, reps, iterations, median, diverged = out[1].split()
+    (run_dir,) = tmp_path.iterdir()
+    final = [float(r["mean_return"]) for r in metrics(run_dir) if r["iteration"] == "4"]
+    assert (key, reps, iterations, diverged) == ("run", "2", "5", "0/2")
+    assert float(median) == pytest.approx(np.median(final), rel=1e-3)
+
+
+def test_preset_text_states_what_ran():
+    full = load_preset("pole-balancing")
+    assert "40 repetitions" in full.render(full.description)
+    quick = quick_version(full)
+    text = quick.render(quick.description)
+    assert "3 repetitions" in text and "40" not in text and "{" not in text
+
+
+def test_summary_renders_the_run_size(tmp_path):
+    from policysearch.experiments.config import Figure
+
+    config = ExperimentConfig(name="sized", description="{repetitions} repetitions of {iterations} iterations",
+                              settings=(Setting(key="s", initial_std=5.0, iterations=3, repetitions=2,
+                                                optimizer_options={"n_samples": 10}),),
+                              figures=(Figure("f", "after {iterations} iterations", ("s",)),))
+    result = run(config, tmp_path, show_progress=False)
+    summary = result.summary_path.read_text()
+    assert "2 repetitions of 3 iterations" in summary and "{repetitions}" not in summary
