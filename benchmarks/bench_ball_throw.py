@@ -5,8 +5,9 @@ Run from the repository root::
     python benchmarks/bench_ball_throw.py           # full run (about a minute on 2 cores)
     python benchmarks/bench_ball_throw.py --quick   # fewer repeats and samples
 
-The two baselines below are written out here from the equations of
-``shared/spec/ball_throw.md`` (they deliberately do not call any library internals):
+The two baselines below are written out here from the equations of the homework's course
+environment ``Pend2dBallThrowDMP`` ([HW] in docs/references.md; the equations are in
+docs/dmp.md) (they deliberately do not call any library internals):
 
 ``loop_numpy``
     One sample at a time, a Python ``for t in range(100)`` loop over small numpy
@@ -36,7 +37,7 @@ import numpy as np
 from policysearch.tasks import BallThrow
 from _common import best_time, cpu_model  # noqa: E402  (run as a script from the repo root)
 
-# ---- the task's default constants (spec ball_throw.md) --------------------------------
+# ---- the task's default constants ([HW], course env Pend2dBallThrowDMP) ---------------
 N_STEPS = 100
 DT = 0.01
 N_BASIS = 5
@@ -55,7 +56,7 @@ TAU = 1.0
 TORQUE_COST = 1e-4
 DISTANCE_COST = 1e4
 
-# Basis centres and widths (spec: c_i = exp(-alpha_z i / (N-1)), h_i = 0.5 / (0.65 dc^2)).
+# Basis centres and widths ([HW] course code: c_i = exp(-alpha_z i / (N-1)), h_i = 0.5 / (0.65 dc^2)).
 _C = np.exp(-ALPHA_Z * np.arange(N_BASIS) / (N_BASIS - 1))
 _H = np.append(0.5 / (0.65 * np.diff(_C) ** 2), 0.5 / (0.65 * (_C[-1] - _C[-2]) ** 2))
 _C_LIST = [float(c) for c in _C]

@@ -20,7 +20,7 @@ generations is rounded up to a multiple of our eigendecomposition interval, so t
 ``eigh`` is amortised exactly as in a long run.
 
 pycma runs with its defaults (``CMA_active=True``); ours in both variants: "ours" with positive
-weights only (``active=False``, spec §5) and "ours, active" (our default, ``active=True``). "ratio" = ours / pycma: below 1 means ours is faster. The
+weights only (``active=False``, as pycma's ``cma/purecma.py``) and "ours, active" (our default, ``active=True``). "ratio" = ours / pycma: below 1 means ours is faster. The
 target is a ratio below 2 at d = 100. d = 1000 is run for ours only (pycma is not timed there).
 """
 

@@ -23,10 +23,11 @@ from policysearch.experiments.backends import (
     plan_chunks,
 )
 from policysearch.experiments.seeding import sample_seeds, search_rng
-from policysearch.primitives.controllers import LinearController
+from policysearch.policies.controllers import LinearController
 from policysearch.tasks.ball_throw import BallThrow
 from policysearch.tasks.base import evaluate_seeded
-from policysearch.tasks.cartpole import CartPoleBalance, GymEpisodicTask, lqr_weights
+from policysearch.tasks.cartpole import CartPoleBalance, lqr_weights
+from policysearch.tasks.gym_adapter import GymEpisodicTask
 from policysearch.tasks.functions import FUNCTIONS
 
 
@@ -186,7 +187,7 @@ def mixed_config(**over):
                 optimizer_options={"learning_rate": 0.4, "baseline": "mean", "n_samples": 10}),
         Setting(key="xnes", task="ball-throw", optimizer="xnes", initial_std=5.0, iterations=4, repetitions=2),
         Setting(key="pgpe", task="cart-pole", optimizer="pgpe", initial_std=1.0, iterations=6, repetitions=3, seed=4),
-        Setting(key="reinforce", task="cart-pole", optimizer="reinforce", initial_std=1.0, iterations=2, repetitions=2,
+        Setting(key="reinforce", task="cart-pole", optimizer="reinforce", exploration_std=1.0, iterations=2, repetitions=2,
                 optimizer_options={"n_episodes": 8}),
         Setting(key="budget", task="cart-pole", optimizer="xnes", initial_std=0.5, iterations=1000, repetitions=2, episodes=24),
     )

@@ -8,14 +8,11 @@ from gymnasium.utils.env_checker import check_env
 from scipy.integrate import solve_ivp
 from scipy.linalg import solve_continuous_are
 
-from policysearch.primitives.controllers import LinearController, MLPController
+from policysearch.policies.controllers import LinearController, MLPController
 from policysearch.tasks.base import EpisodicTask
 from policysearch.tasks.cartpole import (
-    ENV_ID,
     CartPoleBalance,
-    CartPoleBalanceEnv,
     CartPoleConfig,
-    GymEpisodicTask,
     cartpole_derivatives,
     initial_states,
     lqr_weights,
@@ -25,6 +22,8 @@ from policysearch.tasks.cartpole import (
     step_reward,
     upright_linearisation,
 )
+from policysearch.tasks.cartpole_env import ENV_ID, CartPoleBalanceEnv
+from policysearch.tasks.gym_adapter import GymEpisodicTask, GymStepTask
 
 CFG = CartPoleConfig()
 COMPAT = CartPoleConfig(pybrain2010_compat=True)
@@ -160,8 +159,8 @@ def test_compat_flag_changes_the_dynamics_as_described():
     w = lqr_weights(CFG)
     a = simulate(_linear_policy(w), 20, np.random.default_rng(0), CFG)
     b = simulate(_linear_policy(w), 20, np.random.default_rng(0), COMPAT)
-    np.testing.assert_array_equal(a.states[:, 0], b.states[:, 0])
-    assert np.max(np.abs(a.states[:, 50] - b.states[:, 50])) > 1e-3
+    np.testing.assert_array_equal(a.info["states"][:, 0], b.info["states"][:, 0])
+    assert np.max(np.abs(a.info["states"][:, 50] - b.info["states"][:, 50])) > 1e-3
 
 
 def test_observation_scaling_is_not_clipped():
@@ -210,14 +209,14 @@ def test_episode_bookkeeping_for_a_failing_policy():
         assert ep.rewards[i, n - 1] == -2 * (200 - n)  # failure reward on the failing step
         assert np.all(ep.rewards[i, : n - 1] >= -1) and np.all(ep.rewards[i, n:] == 0)
         assert np.all(ep.observations[i, n:] == 0) and np.all(ep.actions[i, n:] == 0)
-        np.testing.assert_array_equal(ep.states[i, n:], np.broadcast_to(ep.states[i, n], ep.states[i, n:].shape))
-        _, failed = step_reward(ep.states[i, n : n + 1], n, CFG)
+        np.testing.assert_array_equal(ep.info["states"][i, n:], np.broadcast_to(ep.info["states"][i, n], ep.info["states"][i, n:].shape))
+        _, failed = step_reward(ep.info["states"][i, n : n + 1], n, CFG)
         assert failed[0]
     np.testing.assert_array_equal(ep.returns, ep.rewards.sum(axis=1))
-    np.testing.assert_array_equal(ep.observations[:, 0], observe(ep.states[:, 0]))
+    np.testing.assert_array_equal(ep.observations[:, 0], observe(ep.info["states"][:, 0]))
     # force is clipped: a = 1 and a = 10 give identical episodes
     ep10 = simulate(lambda obs, t: np.full((obs.shape[0], 1), 10.0), 8, np.random.default_rng(1))
-    np.testing.assert_array_equal(ep10.states, ep.states)
+    np.testing.assert_array_equal(ep10.info["states"], ep.info["states"])
 
 
 def test_policy_output_errors():
@@ -367,7 +366,7 @@ def test_batched_simulator_and_env_agree_bit_for_bit(cfg, kind):
     for i, (_, observations, rewards, terminated) in enumerate(runs):
         n = len(rewards)
         assert ep.lengths[i] == n
-        assert terminated == (n < 200 or step_reward(ep.states[i, n : n + 1], n, cfg)[1][0])
+        assert terminated == (n < 200 or step_reward(ep.info["states"][i, n : n + 1], n, cfg)[1][0])
         np.testing.assert_array_equal(ep.observations[i, :n], observations)
         np.testing.assert_array_equal(ep.rewards[i, :n], rewards)
         assert ep.returns[i] == sum(rewards)

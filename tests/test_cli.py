@@ -30,8 +30,10 @@ def metrics(run_dir: Path) -> list[dict]:
 
 
 def test_parsing_imports_no_heavy_module():
+    # gymnasium itself is imported (import policysearch registers the environments), not the simulators
     code = ("import sys; import policysearch.cli as c; c.build_parser(); c.main(['list']); "
-            "print(sorted(m for m in ('matplotlib', 'scipy', 'gymnasium', 'tqdm', 'policysearch.search') if m in sys.modules))")
+            "print(sorted(m for m in ('matplotlib', 'scipy', 'tqdm', 'policysearch.search', 'policysearch.tasks') "
+            "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"
 
@@ -55,9 +57,9 @@ def test_version_flag_and_version_in_config(tmp_path, capsys):
 
 @pytest.mark.parametrize("name", [*OPTIMIZERS, *STEP_LEARNERS])
 def test_every_optimizer_runs_its_default_options_written_out_unchanged(name, tmp_path):
-    task = "cart-pole" if name in STEP_LEARNERS else "ball-throw"
-    config = ExperimentConfig(name="d", settings=(Setting(key="s", task=task, optimizer=name, initial_std=1.0,
-                                                          iterations=2, repetitions=1),))
+    task, spread = ("cart-pole", {"exploration_std": 1.0}) if name in STEP_LEARNERS else ("ball-throw", {"initial_std": 1.0})
+    config = ExperimentConfig(name="d", settings=(Setting(key="s", task=task, optimizer=name, iterations=2,
+                                                          repetitions=1, **spread),))
     first = run(config, tmp_path / "a", show_progress=False)
     again = run(load_config(first.run_dir / "config.toml"), tmp_path / "b", show_progress=False)
     assert (first.run_dir / "metrics.csv").read_bytes() == (again.run_dir / "metrics.csv").read_bytes()
@@ -66,8 +68,8 @@ def test_every_optimizer_runs_its_default_options_written_out_unchanged(name, tm
 
 @pytest.mark.parametrize("name", [*OPTIMIZERS, *STEP_LEARNERS])
 def test_samples_means_rollouts_per_iteration_for_every_optimizer(name, tmp_path):
-    task = "cart-pole" if name in STEP_LEARNERS else "ball-throw"
-    assert main(["run", "--optimizer", name, "--task", task, "--samples", "12", "--std", "1", "--iterations", "2",
+    task, spread = ("cart-pole", "--exploration-std") if name in STEP_LEARNERS else ("ball-throw", "--std")
+    assert main(["run", "--optimizer", name, "--task", task, "--samples", "12", spread, "1", "--iterations", "2",
                  "--repetitions", "1", "--output", str(tmp_path), "--no-progress"]) == 0
     (run_dir,) = tmp_path.iterdir()
     assert [int(r["episodes"]) for r in metrics(run_dir)] == [12, 24]

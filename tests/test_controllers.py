@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from policysearch.primitives.controllers import LinearController, MLPController
+from policysearch.policies.controllers import LinearController, MLPController
 
 CONTROLLERS = [
     LinearController(),

@@ -86,8 +86,8 @@ def test_unwritable_output_fails_before_computing(tmp_path):
 
 
 def test_config_validation_messages(tmp_path):
-    with pytest.raises(ValueError, match="exactly one of initial_std or initial_variance"):
-        Setting(key="x")
+    with pytest.raises(ValueError, match="one of initial_std or initial_variance, not both"):
+        Setting(key="x", initial_std=1.0, initial_variance=1.0)
     with pytest.raises(ValueError, match="unknown options"):
         run(small(optimizer_options={"learning_rat": 0.1}), tmp_path / "out", show_progress=False)
     with pytest.raises(ValueError, match="list of 10 numbers"):
@@ -221,7 +221,7 @@ def test_episodes_to_success_uses_a_running_mean_over_rollouts():
 @pytest.mark.slow
 def test_step_based_learners_run_through_the_runner_on_the_cart_pole(tmp_path):
     settings = (
-        Setting(key="enac", task="cart-pole", optimizer="enac", initial_std=1.0, iterations=12, repetitions=2),
+        Setting(key="enac", task="cart-pole", optimizer="enac", exploration_std=1.0, iterations=12, repetitions=2),
         Setting(key="pgpe", task="cart-pole", optimizer="pgpe", initial_std=2.0, iterations=300, repetitions=2),
     )
     result = run(ExperimentConfig(name="pole", settings=settings, success={"balanced": -200.0}), tmp_path,
@@ -235,11 +235,17 @@ def test_step_based_learners_run_through_the_runner_on_the_cart_pole(tmp_path):
 
 
 def test_step_based_learner_needs_a_step_based_task(tmp_path):
-    bad = ExperimentConfig(name="bad", settings=(Setting(key="x", optimizer="enac", initial_std=1.0),))
-    with pytest.raises(ValueError, match="action space and needs a step-based task"):
+    bad = ExperimentConfig(name="bad", settings=(Setting(key="x", optimizer="enac", exploration_std=1.0),))
+    with pytest.raises(ValueError, match="action space and needs a step task"):
         run(bad, tmp_path, show_progress=False)
+    mixed = ExperimentConfig(name="bad", settings=(Setting(key="x", task="cart-pole", optimizer="enac", initial_std=1.0),))
+    with pytest.raises(ValueError, match="give exploration_std .*not initial_std"):  # the two stds are different settings
+        run(mixed, tmp_path, show_progress=False)
+    episodic = ExperimentConfig(name="bad", settings=(Setting(key="x", task="cart-pole", optimizer="pgpe"),))
+    with pytest.raises(ValueError, match="searches parameter space: give initial_std or initial_variance"):
+        run(episodic, tmp_path, show_progress=False)
     worse = ExperimentConfig(name="bad", settings=(Setting(key="x", task="cart-pole", optimizer="reinforce",
-                                                           initial_std=1.0, optimizer_options={"exploration": "ou"}),))
+                                                           exploration_std=1.0, optimizer_options={"exploration": "ou"}),))
     with pytest.raises(ValueError, match="unknown exploration 'ou'; available: gaussian, held, sde"):
         run(worse, tmp_path, show_progress=False)
 

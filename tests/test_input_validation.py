@@ -6,20 +6,17 @@ import pytest
 
 from policysearch._validation import finite_or_minus_inf
 from policysearch.experiments.registry import OPTIMIZERS
-from policysearch.primitives.controllers import LinearController
+from policysearch.policies.controllers import LinearController
 from policysearch.search import ContextualREPS, ContextualREPSConfig, DiagonalGaussian, FullGaussian
-from policysearch.search.step_based import (
-    GaussianActionNoise,
-    HeldActionNoise,
-    StateDependentExploration,
-    StepENAC,
-    StepREINFORCE,
-)
+from policysearch.policies.explorers import GaussianActionNoise, HeldActionNoise, StateDependentExploration
+from policysearch.search.step_based import StepENAC, StepREINFORCE
 from policysearch.tasks import FUNCTIONS, BallThrow
 from policysearch.tasks import ball_throw as ball_throw_module
-from policysearch.tasks import cartpole as cartpole_module
+from policysearch.tasks import gym_adapter as gym_adapter_module
 from policysearch.tasks import functions as functions_module
-from policysearch.tasks.cartpole import ENV_ID, CartPoleBalance, GymEpisodicTask, initial_states, simulate
+from policysearch.tasks.cartpole import CartPoleBalance, initial_states, simulate
+from policysearch.tasks.cartpole_env import ENV_ID
+from policysearch.tasks.gym_adapter import GymEpisodicTask
 
 HUGE = [1e150, 1e160, 1e200, 1e300, 1.7e308]
 
@@ -170,7 +167,7 @@ def test_gym_task_overflowing_controller_gives_minus_inf(monkeypatch):
     # finite returns are those of the unmapped computation
     thetas = _moderate_batch(4, 1.0, n=3)
     mapped = pendulum.evaluate(thetas, np.random.default_rng(1))
-    _unmapped(monkeypatch, cartpole_module)
+    _unmapped(monkeypatch, gym_adapter_module)
     assert mapped.tobytes() == pendulum.evaluate(thetas, np.random.default_rng(1)).tobytes()
 
 

@@ -20,7 +20,7 @@ SETTINGS = (
     Setting(key="pg", task="ball-throw", initial_std=5.0, iterations=300, repetitions=3,
             optimizer_options={"learning_rate": 0.4, "baseline": "mean", "n_samples": 20}),
     Setting(key="pgpe", task="cart-pole", optimizer="pgpe", initial_std=1.0, iterations=60, repetitions=3, seed=2),
-    Setting(key="reinforce", task="cart-pole", optimizer="reinforce", initial_std=1.0, iterations=12, repetitions=2,
+    Setting(key="reinforce", task="cart-pole", optimizer="reinforce", exploration_std=1.0, iterations=12, repetitions=2,
             optimizer_options={"n_episodes": 10}),
     Setting(key="cmaes", task="ball-throw", optimizer="cmaes", initial_std=5.0, iterations=150, repetitions=2),
 )

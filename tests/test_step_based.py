@@ -7,17 +7,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from policysearch.errors import NonFiniteError
-from policysearch.search.step_based import (
+from policysearch.policies.explorers import (
     PYBRAIN_SDE_STD,
     GaussianActionNoise,
     HeldActionNoise,
     StateDependentExploration,
-    StepENAC,
-    StepENACConfig,
-    StepREINFORCE,
-    StepREINFORCEConfig,
-    episode_scores,
 )
+from policysearch.policies.stochastic import episode_scores
+from policysearch.search.step_based import StepENAC, StepENACConfig, StepREINFORCE, StepREINFORCEConfig
+from policysearch.tasks.base import Episodes
 
 LOG_2PI = np.log(2 * np.pi)
 
@@ -50,13 +48,24 @@ class _Tanh(_Linear):
         return (1 - self(params, obs) ** 2)[:, :, None] * super().jacobian(params, obs)
 
 
-@dataclass(frozen=True)
-class _Episodes:
-    observations: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    alive: np.ndarray
-    returns: np.ndarray
+def _episodes(observations, actions, rewards, alive, returns, terminated=None, truncated=None, info=None):
+    """``Episodes`` of a test task whose episodes all run to their end (none fails)."""
+    terminated = np.zeros(np.shape(rewards)[0], dtype=bool) if terminated is None else terminated
+    truncated = ~terminated if truncated is None else truncated
+    return Episodes(observations, actions, rewards, alive, terminated, truncated, returns, info or {})
+
+
+def rollout(learner, task, rng):
+    """The episodes of the policy the learner asks for."""
+    policy = learner.ask(rng)
+    return task.run(policy, policy.n_episodes, rng)
+
+
+def iterate(learner, task, rng):
+    """One ask/tell iteration, as the runner does it; the batch's returns."""
+    episodes = rollout(learner, task, rng)
+    learner.tell(episodes)
+    return np.asarray(episodes.returns)
 
 
 class Bandit:
@@ -86,7 +95,7 @@ class Bandit:
             actions[:, t], rewards[:, t] = a, -((a[:, 0] - obs[:, t] @ self.target) ** 2)
         rewards = np.where(alive, rewards, 0.0)
         nan_after = lambda x: np.where(alive[..., None], x, np.nan)
-        return _Episodes(nan_after(obs), nan_after(actions), rewards, alive, rewards.sum(1))
+        return _episodes(nan_after(obs), nan_after(actions), rewards, alive, rewards.sum(1))
 
 
 class DriftingMass:
@@ -107,7 +116,7 @@ class DriftingMass:
             obs[:, t], actions[:, t] = o, a
             x = 0.9 * x + 0.5 * a[:, 0] + 0.1
             rewards[:, t] = -(x**2)
-        return _Episodes(obs, actions, rewards, np.ones((n, self.steps), bool), rewards.sum(1))
+        return _episodes(obs, actions, rewards, np.ones((n, self.steps), bool), rewards.sum(1))
 
 
 def _explorative_episodes(controller, params, explorer, n=3, steps=4, seed=0):
@@ -117,7 +126,7 @@ def _explorative_episodes(controller, params, explorer, n=3, steps=4, seed=0):
     explorer.begin(rng, n)
     actions = np.stack([explorer.perturb(rng, controller(params, obs[:, t]), obs[:, t], t) for t in range(steps)], 1)
     alive = np.arange(steps) < np.array([steps, 2, 1][:n])[:, None]
-    return _Episodes(obs, actions, np.zeros((n, steps)), alive, np.zeros(n))
+    return _episodes(obs, actions, np.zeros((n, steps)), alive, np.zeros(n))
 
 
 def _fd(fun, x, h=1e-6):
@@ -191,7 +200,7 @@ def test_held_noise_holds_and_scores_every_step_or_only_resampling_steps():
     ctrl, params = _Linear(2), np.array([0.3, -0.2])
     held = HeldActionNoise(1, 0.5, p=0.25)
     ep = _explorative_episodes(ctrl, params, held, n=3, steps=400, seed=4)
-    ep = _Episodes(ep.observations, ep.actions, ep.rewards, np.ones((3, 400), bool), ep.returns)
+    ep = _episodes(ep.observations, ep.actions, ep.rewards, np.ones((3, 400), bool), ep.returns)
     noise = ep.actions[..., 0] - ctrl(params, ep.observations.reshape(-1, 2)).reshape(3, 400)
     changed = np.abs(np.diff(noise, axis=1)) > 1e-12
     assert 0.18 < changed.mean() < 0.32  # redrawn with probability p = 0.25 per step
@@ -202,7 +211,7 @@ def test_held_noise_holds_and_scores_every_step_or_only_resampling_steps():
     only = HeldActionNoise(1, 0.5, p=0.25, score_only_at_resampling=True)
     same = _explorative_episodes(ctrl, params, only, n=3, steps=400, seed=4)  # same draws as `held`
     np.testing.assert_array_equal(same.actions, ep.actions)
-    masked = _Episodes(ep.observations, ep.actions, ep.rewards, resampled, ep.returns)
+    masked = _episodes(ep.observations, ep.actions, ep.rewards, resampled, ep.returns)
     gaussian_masked = episode_scores(ctrl, params, GaussianActionNoise(1, 0.5), masked)
     np.testing.assert_allclose(episode_scores(ctrl, params, only, ep), gaussian_masked, rtol=1e-12)
     assert not np.allclose(gaussian_masked, gaussian)
@@ -215,7 +224,7 @@ def test_held_noise_with_p_one_is_gaussian_noise_bit_for_bit(score_only):
     def run(explorer):
         rng = np.random.default_rng(11)
         learner = StepREINFORCE(_Linear(2), np.zeros(2), explorer, n_episodes=20, learn_exploration=True)
-        returns = [learner.iterate(task, rng) for _ in range(4)]
+        returns = [iterate(learner, task, rng) for _ in range(4)]
         return np.array(returns), learner.mean, learner.std
 
     for a, b in zip(
@@ -234,7 +243,7 @@ def test_reinforce_gradient_matches_the_analytic_gradient(baseline):
     learner = StepREINFORCE(
         _Linear(2), THETA, GaussianActionNoise(1, SIGMA), n_episodes=20_000, baseline=baseline, learn_exploration=True
     )
-    ep = learner.rollout(task, np.random.default_rng(5))
+    ep = rollout(learner, task, np.random.default_rng(5))
     g = learner.gradient(ep)
     scores = episode_scores(learner.controller, THETA, learner.explorer, ep)
     terms = scores * (ep.returns[:, None] - learner.baseline)
@@ -260,7 +269,7 @@ def test_sde_reinforce_gradient_is_exact_for_one_step_and_overcounts_longer_epis
             baseline="mean",
             learn_exploration=True,
         )
-        ep = learner.rollout(Bandit(TARGET, steps=steps), np.random.default_rng(6))
+        ep = rollout(learner, Bandit(TARGET, steps=steps), np.random.default_rng(6))
         g = learner.gradient(ep)
         terms = (
             episode_scores(learner.controller, THETA, learner.explorer, ep) * (ep.returns - learner.baseline)[:, None]
@@ -278,7 +287,7 @@ def test_enac_w_is_the_natural_gradient(steps, random_length):
     # return noise, so N = 1e5 (max error 4 % over 20 seeds) instead of the spec's 1e4 (median 5.4 %).
     task = Bandit(TARGET, steps=steps, random_length=random_length)
     learner = StepENAC(_Linear(2), THETA, GaussianActionNoise(1, SIGMA), n_episodes=100_000, learn_exploration=True)
-    w = learner.gradient(learner.rollout(task, np.random.default_rng(7)))
+    w = learner.gradient(rollout(learner, task, np.random.default_rng(7)))
     np.testing.assert_allclose(w, np.append(-2 * SIGMA**2 * (THETA - TARGET), -(SIGMA**2)), rtol=0.05)
     np.testing.assert_allclose(learner.baseline, -task.mean_length * (1.25 + SIGMA**2), rtol=0.05)
 
@@ -288,7 +297,7 @@ def test_optimal_baseline_formula_and_discounted_enac_regression():
     reinforce = StepREINFORCE(
         _Linear(2), THETA, GaussianActionNoise(1, SIGMA), n_episodes=9, learn_exploration=True, gamma=0.8
     )
-    ep = reinforce.rollout(task, np.random.default_rng(12))
+    ep = rollout(reinforce, task, np.random.default_rng(12))
     discount = 0.8 ** np.arange(4)
     returns = ep.rewards @ discount
     scores = episode_scores(reinforce.controller, THETA, reinforce.explorer, ep)  # REINFORCE: plain sum over t
@@ -329,7 +338,7 @@ def test_learns_the_drifting_mass(learner_cls, make_explorer, options):
     for seed in range(3):
         rng = np.random.default_rng(seed)
         learner = learner_cls(_Linear(2), np.zeros(2), make_explorer(), **options)
-        history = np.array([learner.iterate(DriftingMass(), rng).mean() for _ in range(60)])
+        history = np.array([iterate(learner, DriftingMass(), rng).mean() for _ in range(60)])
         first, middle, last = history[:5].mean(), history[25:30].mean(), history[-5:].mean()
         assert history[0] < -5 and first < middle < last + 0.2 and last > -1.0, (seed, history[0], first, middle, last)
         assert learner.mean[0] < -0.3 and learner.mean[1] < 0  # feedback and offset of the right sign
@@ -346,7 +355,7 @@ def test_learned_exploration_shrinks_when_the_optimum_is_deterministic():
         max_exploration_change=0.2,
     )
     for _ in range(15):
-        learner.iterate(Bandit(TARGET, steps=3), rng)
+        iterate(learner, Bandit(TARGET, steps=3), rng)
     assert learner.std[0] < 0.3
 
 
@@ -372,7 +381,7 @@ def test_resume_from_state_dict_is_bit_for_bit(learner_cls, make_explorer):
     options = {"n_episodes": 12, "learn_exploration": True, "learning_rate": 0.02, "gamma": 0.9}
 
     def steps(learner, rng, k):
-        return [learner.iterate(task, rng) for _ in range(k)]
+        return [iterate(learner, task, rng) for _ in range(k)]
 
     rng = np.random.default_rng(9)
     straight = learner_cls(_Linear(2), np.zeros(2), make_explorer(), **options)
@@ -418,8 +427,8 @@ def test_enac_needs_more_episodes_than_dim_psi():
     with pytest.raises(ValueError, match=r"dim\(psi\) = 4 .*exploration params.* got 4"):
         StepENAC(_Linear(2), np.zeros(2), GaussianActionNoise(1), n_episodes=4, learn_exploration=True)
     learner = StepENAC(_Linear(2), np.zeros(2), GaussianActionNoise(1), n_episodes=4)
-    few = learner.rollout(Bandit(TARGET), np.random.default_rng(0))
-    few = _Episodes(
+    few = rollout(learner, Bandit(TARGET), np.random.default_rng(0))
+    few = _episodes(
         *(np.asarray(getattr(few, f))[:3] for f in ("observations", "actions", "rewards", "alive", "returns"))
     )
     with pytest.raises(ValueError, match=r"dim\(psi\) = 3 .* got 3"):
@@ -465,7 +474,7 @@ class _BadTask:
 
     def run(self, policy, n, rng):
         ep = Bandit(TARGET, steps=3).run(policy, n, rng)
-        return _Episodes(**{**ep.__dict__, **self.change(ep)})
+        return _episodes(**{**ep.__dict__, **self.change(ep)})
 
 
 @pytest.mark.parametrize(
@@ -481,19 +490,19 @@ class _BadTask:
 def test_bad_episodes_fail_clearly(change, error, message):
     learner = StepREINFORCE(_Linear(2), np.zeros(2), GaussianActionNoise(1), n_episodes=6)
     with pytest.raises(error, match=message):
-        learner.iterate(_BadTask(change), np.random.default_rng(0))
+        iterate(learner, _BadTask(change), np.random.default_rng(0))
     assert learner.iteration == 0
 
 
 def test_penalty_option_replaces_nonfinite_returns():
     ep = Bandit(TARGET, steps=3).run(lambda o, t: o[:, :1] + 0.1, 5, np.random.default_rng(0))
     worst = ep.rewards.sum(1)[[0, 2, 3, 4]].min()
-    bad = _Episodes(
+    bad = _episodes(
         ep.observations, ep.actions, np.where(np.arange(5)[:, None] == 1, np.inf, ep.rewards), ep.alive, ep.returns
     )
     fixed_rewards = ep.rewards.copy()
     fixed_rewards[1] = [worst, 0.0, 0.0]
-    fixed = _Episodes(ep.observations, ep.actions, fixed_rewards, ep.alive, ep.returns)
+    fixed = _episodes(ep.observations, ep.actions, fixed_rewards, ep.alive, ep.returns)
     with_penalty = StepREINFORCE(_Linear(2), THETA, GaussianActionNoise(1, 0.5), nonfinite="penalty", baseline="mean")
     reference = StepREINFORCE(_Linear(2), THETA, GaussianActionNoise(1, 0.5), baseline="mean")
     with_penalty.update(bad)
@@ -533,7 +542,7 @@ def test_numerics_under_scaled_constant_and_outlier_returns(exponent, kind, algo
                 rewards[:, 0] = scale
             if kind == "outlier":
                 rewards[0, 0] -= 1e12 * scale
-            return _Episodes(ep.observations, ep.actions, rewards, ep.alive, rewards.sum(1))
+            return _episodes(ep.observations, ep.actions, rewards, ep.alive, rewards.sum(1))
 
     explorer = StateDependentExploration(1, 1, 0.5) if sde else GaussianActionNoise(1, 0.5)
     options = {
@@ -549,7 +558,7 @@ def test_numerics_under_scaled_constant_and_outlier_returns(exponent, kind, algo
         )
     rng = np.random.default_rng(seed)
     for _ in range(5):
-        learner.iterate(Scaled(), rng)
+        iterate(learner, Scaled(), rng)
         assert np.all(np.isfinite(learner.mean)) and np.all(np.isfinite(learner.last_gradient))
         assert np.all(learner.std >= learner.config.exploration_std_min) and np.all(np.isfinite(learner.std))
         if kind == "constant":
@@ -562,13 +571,13 @@ def test_cartpole_integration_enac_with_pybrain_defaults_balances():
     # sigma = expln(0) = 1, linear controller without bias. Stated: from theta = 0 (return ~ -380)
     # the greedy controller after 40 updates (2000 episodes) balances >= 90 % of 200 fresh starts
     # (measured 95.5-100 % over seeds 0-7).
-    from policysearch.primitives.controllers import LinearController
+    from policysearch.policies.controllers import LinearController
     from policysearch.tasks.cartpole import CartPoleBalance
 
     task, controller = CartPoleBalance(), LinearController(4, 1, bias=False)
     rng = np.random.default_rng(0)
     learner = StepENAC(controller, np.zeros(4), GaussianActionNoise(1))
-    history = [learner.iterate(task, rng).mean() for _ in range(40)]
+    history = [iterate(learner, task, rng).mean() for _ in range(40)]
     greedy = task.run(lambda obs, t: controller(learner.mean, obs), 200, rng)
     assert history[0] < -300 and np.mean(history[-5:]) > np.mean(history[:5]) + 100
     assert np.mean(greedy.returns >= -200) >= 0.9

@@ -1,4 +1,8 @@
-"""policysearch: learning robot skills by policy search over movement primitives."""
+"""policysearch: learning robot skills by policy search over movement primitives.
+
+Importing the package registers its gymnasium environments (``policysearch/CartPoleBalance-v0``)
+by entry point, without importing the simulators themselves.
+"""
 
 from importlib import metadata as _metadata
 
@@ -6,3 +10,16 @@ try:
     __version__ = _metadata.version("policysearch")
 except _metadata.PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0+unknown"
+
+GYM_ENVIRONMENTS = {"policysearch/CartPoleBalance-v0": "policysearch.tasks.cartpole_env:CartPoleBalanceEnv"}
+
+
+def _register_environments() -> None:
+    import gymnasium
+
+    for env_id, entry_point in GYM_ENVIRONMENTS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=entry_point)
+
+
+_register_environments()

@@ -100,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
     std = run.add_mutually_exclusive_group()
     std.add_argument("--std", type=float, default=None, help="initial exploration std (default 5)")
     std.add_argument("--variance", type=float, default=None, help="initial exploration variance instead of std")
+    run.add_argument("--exploration-std", type=_positive_float, help="action-noise std of a step-based learner "
+                     "(reinforce, enac; default: the explorer's)")
     run.add_argument("--initial-mean", type=float, help="initial mean of every parameter (default 0)")
     run.add_argument("--iterations", type=_positive_int, help="iterations (default 100)")
     run.add_argument("--repetitions", type=_positive_int, help="repetitions (default 10)")
@@ -134,9 +136,12 @@ def _config_from_flags(args):
 
     if args.config:
         return _apply_flags(load_config(args.config), args)
+    from policysearch.experiments.registry import family
+
     name = args.name or RUN_DEFAULTS["name"]
-    base = Setting(key=name, task=args.task or RUN_DEFAULTS["task"], optimizer=args.optimizer or RUN_DEFAULTS["optimizer"],
-                   initial_std=RUN_DEFAULTS["std"])
+    optimizer = args.optimizer or RUN_DEFAULTS["optimizer"]
+    std = RUN_DEFAULTS["std"] if family(optimizer) == "episodic" else None  # step-based: action noise instead
+    base = Setting(key=name, task=args.task or RUN_DEFAULTS["task"], optimizer=optimizer, initial_std=std)
     return _apply_flags(ExperimentConfig(name=name, settings=(base,)), args)
 
 
@@ -146,7 +151,8 @@ def _apply_flags(config, args):
     from policysearch.experiments.registry import rollouts_option
 
     flag = lambda name: getattr(args, name, None)  # noqa: E731
-    changes = {k: flag(k) for k in ("repetitions", "iterations", "seed", "initial_mean") if flag(k) is not None}
+    changes = {k: flag(k) for k in ("repetitions", "iterations", "seed", "initial_mean", "exploration_std")
+               if flag(k) is not None}
     if flag("std") is not None:
         changes.update(initial_std=flag("std"), initial_variance=None)
     if flag("variance") is not None:

@@ -27,8 +27,9 @@ class Setting:
     optimizer: str = "policy-gradient"
     optimizer_options: dict = field(default_factory=dict)
     initial_mean: float | list = 0.0
-    initial_std: float | list | None = None  # exactly one of initial_std / initial_variance
-    initial_variance: float | list | None = None
+    initial_std: float | list | None = None  # parameter-space exploration: at most one of initial_std /
+    initial_variance: float | list | None = None  # initial_variance (episodic optimizers need one)
+    exploration_std: float | list | None = None  # action-space noise of step-based learners (None: explorer's default)
     iterations: int = 100  # [HW] c
     repetitions: int = 10  # [HW] c
     seed: int = 0
@@ -37,8 +38,8 @@ class Setting:
     def __post_init__(self) -> None:
         if not self.key or not all(ch.isalnum() or ch in "-_." for ch in self.key):
             raise ValueError(f"setting key must be non-empty letters, digits, '-', '_' or '.', got {self.key!r}")
-        if (self.initial_std is None) == (self.initial_variance is None):
-            raise ValueError(f"setting {self.key!r}: give exactly one of initial_std or initial_variance")
+        if self.initial_std is not None and self.initial_variance is not None:
+            raise ValueError(f"setting {self.key!r}: give one of initial_std or initial_variance, not both")
         for name in ("iterations", "repetitions"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -53,8 +54,8 @@ class Setting:
         return self.label or self.key
 
     def std(self):
-        """The initial standard deviation, whichever way the setting gave it."""
-        if self.initial_std is not None:
+        """The initial parameter-space standard deviation, whichever way the setting gave it (None if neither)."""
+        if self.initial_std is not None or self.initial_variance is None:
             return self.initial_std
         var = self.initial_variance
         return [math.sqrt(v) for v in var] if isinstance(var, list) else math.sqrt(var)

@@ -71,16 +71,16 @@ OPTIMIZERS = LazyRegistry({
     "pibb": _pair("weighted", "PIBB"),
 })
 
-# Step-based learners explore in action space inside the episode; they run on tasks that
-# expose ``controller`` and ``run(policy, n_episodes, rng)`` (the cart-pole), via ``iterate``.
+# Step-based learners explore in action space inside the episode; they run on step tasks
+# (``tasks.base.StepTask``: ``run(policy, n_episodes, rng) -> Episodes``) that offer a ``controller``.
 STEP_LEARNERS = LazyRegistry({
     "reinforce": ("policysearch.search.step_based:StepREINFORCE", "policysearch.search.step_based:StepREINFORCEConfig"),
     "enac": ("policysearch.search.step_based:StepENAC", "policysearch.search.step_based:StepENACConfig"),
 })
 EXPLORERS = LazyRegistry({
-    "gaussian": "policysearch.search.step_based:GaussianActionNoise",
-    "held": "policysearch.search.step_based:HeldActionNoise",
-    "sde": "policysearch.search.step_based:StateDependentExploration",
+    "gaussian": "policysearch.policies.explorers:GaussianActionNoise",
+    "held": "policysearch.policies.explorers:HeldActionNoise",
+    "sde": "policysearch.policies.explorers:StateDependentExploration",
 })
 
 # The option that sets each optimizer's rollouts per iteration, and how many rollouts one unit
@@ -121,14 +121,40 @@ def make_task(name: str, options: dict):
         raise ValueError(f"task {name!r}: {exc}") from None
 
 
-def make_optimizer(name: str, options: dict, dim: int, initial_mean, initial_std, task=None):
-    """An optimizer by name. ``initial_std`` is the parameter-space std, or for a step-based
-    learner the action-space exploration std (options ``exploration`` and ``exploration_options``
-    choose the explorer)."""
+FAMILIES = ("episodic", "step-based")
+
+
+def family(name: str) -> str:
+    """``"episodic"`` (ask parameter vectors, tell their returns: the ``Optimizer`` protocol) or
+    ``"step-based"`` (ask a policy, tell its ``Episodes``: the ``StepLearner`` protocol)."""
     if name in STEP_LEARNERS:
-        return _make_step_learner(name, dict(options), dim, initial_mean, initial_std, task)
-    if name not in OPTIMIZERS:
-        raise ValueError(f"unknown optimizer {name!r}; available: {', '.join([*OPTIMIZERS, *STEP_LEARNERS])}")
+        return "step-based"
+    if name in OPTIMIZERS:
+        return "episodic"
+    raise ValueError(f"unknown optimizer {name!r}; available: {', '.join([*OPTIMIZERS, *STEP_LEARNERS])}")
+
+
+def optimizer_for(setting, task):
+    """The optimizer a ``Setting`` asks for, on its (already built) task."""
+    return make_optimizer(setting.optimizer, setting.optimizer_options, task.dim, setting.initial_mean, setting.std(),
+                          task, exploration_std=setting.exploration_std)
+
+
+def make_optimizer(name: str, options: dict, dim: int, initial_mean, initial_std, task=None, *, exploration_std=None):
+    """An optimizer by name. Episodic optimizers search parameter space from ``initial_mean`` with
+    ``initial_std``; step-based learners start the task's controller at ``initial_mean`` and
+    perturb its actions with ``exploration_std`` (None: the explorer's default; options
+    ``exploration`` and ``exploration_options`` choose the explorer)."""
+    if family(name) == "step-based":
+        if initial_std is not None:
+            raise ValueError(f"optimizer {name!r} explores in action space: give exploration_std (the action noise), "
+                             "not initial_std or initial_variance")
+        return _make_step_learner(name, dict(options), dim, initial_mean, exploration_std, task)
+    if initial_std is None:
+        raise ValueError(f"optimizer {name!r} searches parameter space: give initial_std or initial_variance")
+    if exploration_std is not None:
+        raise ValueError(f"exploration_std is the action noise of step-based learners; optimizer {name!r} "
+                         "explores in parameter space with initial_std")
     cls, config_cls = OPTIMIZERS[name]
     allowed = [f.name for f in fields(config_cls)]
     unknown = set(options) - set(allowed)
@@ -154,17 +180,22 @@ def _vector(name: str, value, dim: int) -> np.ndarray:
     return np.broadcast_to(arr, (dim,)).copy()
 
 
-def _make_step_learner(name: str, options: dict, dim: int, initial_mean, initial_std, task):
+def _make_step_learner(name: str, options: dict, dim: int, initial_mean, exploration_std, task):
+    from policysearch.tasks.base import StepTask
+
     controller = getattr(task, "controller", None)
-    if controller is None or not hasattr(task, "run"):
-        raise ValueError(f"optimizer {name!r} explores in action space and needs a step-based task (cart-pole), got {task!r}")
+    if not isinstance(task, StepTask) or controller is None:
+        raise ValueError(f"optimizer {name!r} explores in action space and needs a step task (tasks.base.StepTask "
+                         f"with a controller, e.g. cart-pole), got {task!r}")
     explorer_name = options.pop("exploration", "gaussian")
     if explorer_name not in EXPLORERS:
         raise ValueError(f"unknown exploration {explorer_name!r}; available: {', '.join(EXPLORERS)}")
     explorer_options = dict(options.pop("exploration_options", {}))
     if explorer_name == "sde":
         explorer_options.setdefault("n_inputs", controller.n_inputs)
-    explorer = EXPLORERS[explorer_name](n_actions=controller.n_outputs, std=initial_std, **explorer_options)
+    if exploration_std is not None:
+        explorer_options["std"] = exploration_std
+    explorer = EXPLORERS[explorer_name](n_actions=controller.n_outputs, **explorer_options)
     cls, config_cls = STEP_LEARNERS[name]
     allowed = [f.name for f in fields(config_cls)] + ["exploration", "exploration_options"]
     unknown = set(options) - set(allowed)

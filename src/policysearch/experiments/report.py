@@ -459,7 +459,10 @@ def _settings_table(run) -> list[str]:
         ok = res.diverged_at < 0
         finals = _final(res)
         have = ok & (counts > 0)  # the n repetitions every final-return column is over
-        reading = _fmt(np.mean(s.std()))
+        if s.std() is None:  # a step-based learner: action noise, not a parameter std
+            reading = "action noise " + (_fmt(np.mean(s.exploration_std)) if s.exploration_std is not None else "default")
+        else:
+            reading = _fmt(np.mean(s.std()))
         if s.initial_variance is not None:
             reading += f" (variance {_fmt(np.mean(s.initial_variance))})"
         if have.any():

@@ -1,16 +1,17 @@
 """Discrete Dynamic Movement Primitives, integrated for a whole batch of weight sets at once.
 
-Two formulations (spec algorithms.md §11):
+Two formulations (keys as in docs/references.md):
 
 ``"homework"``
     The course / thesis form with tau as a *speed factor* (tau > 1 is faster) and no
-    amplitude scaling of the forcing term (§11.2-11.3)::
+    amplitude scaling of the forcing term ([HW]'s course code ``Pend2dBallThrowDMP``;
+    [TH] eq. 2.1-2.4)::
 
         qdd = tau^2 * (alpha * (beta * (g - q) - qd / tau) + f(x)),   x' = -alpha_x * tau * x
         f(x) = x * sum_i psi_i(x) w_i / sum_i psi_i(x)
 
 ``"ijspeert"``
-    Ijspeert et al., Neural Computation 2013 (§11.1), tau *duration-like*::
+    [IJ13] (Ijspeert et al., Neural Computation 2013), tau *duration-like*::
 
         tau z' = alpha * (beta * (g - y) - z) + f(x),  tau y' = z,  tau x' = -alpha_x x
         f(x) = x * (g - y0) * sum_i psi_i(x) w_i / sum_i psi_i(x)
@@ -45,7 +46,7 @@ class DMPTrajectory:
 class DMP:
     """A discrete DMP with ``n_dof`` transformation systems sharing one phase.
 
-    Defaults are the homework's (spec §11.3, course code ``Pend2dBallThrowDMP``).
+    Defaults are the homework's ([HW], course code ``Pend2dBallThrowDMP``).
     """
 
     n_dof: int = 2
@@ -53,7 +54,7 @@ class DMP:
     n_steps: int = 100  # [HW]: 100 steps of 0.01 s
     dt: float = 0.01  # s
     tau: float = 1.0
-    alpha: float = 25.0  # [HW], Ijspeert 2013: alpha_z = 25
+    alpha: float = 25.0  # [HW], [IJ13]: alpha_z = 25
     beta: float = 6.25  # alpha / 4: critically damped
     alpha_x: float = 8.0 / 3.0  # [HW] alpha_z of the canonical system
     width_scale: float = 0.65  # [HW]: h_i = 0.5 / (0.65 (c_{i+1} - c_i)^2)
@@ -174,7 +175,7 @@ def fit_weights(
     goal: np.ndarray | None = None,
     regularization: float = 1e-6,
 ) -> np.ndarray:
-    """Imitation learning: DMP weights reproducing a demonstration (spec §11.5, [TH] eq. 2.8-2.9).
+    """Imitation learning: DMP weights reproducing a demonstration ([TH] eq. 2.8-2.9).
 
     Inverts the transformation system for the forcing term ``f_t`` and solves the ridge
     regression ``w = (Phi^T Phi + lambda I)^{-1} Phi^T f`` per degree of freedom.

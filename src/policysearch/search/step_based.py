@@ -1,29 +1,20 @@
-"""Step-based likelihood-ratio policy gradients with action-space exploration (spec algorithms.md §10).
+"""Step-based likelihood-ratio policy gradients: REINFORCE and eNAC over a controller whose actions
+an explorer perturbs (``policysearch.policies``).
 
-A deterministic controller ``f(s; theta)`` is perturbed *in action space* by an explorer:
+Both follow their own ask/tell shape: ``policy = learner.ask(rng)`` gives a ``StochasticPolicy``
+for ``learner.n_episodes`` episodes, a step task runs it (``task.run(policy, n, rng)`` ->
+``Episodes``), and ``learner.tell(episodes)`` updates the controller (and, if learned, the
+exploration) parameters from the episodes and the policy's scores alone: a learner knows no task.
 
-* ``GaussianActionNoise``: ``a_t = f(s_t) + eps_t``, ``eps_t ~ N(0, sigma^2)`` i.i.d. (§10.1);
-* ``HeldActionNoise``: the same, but ``eps`` is redrawn with probability ``p`` per step and
-  held otherwise ([RS10] Fig. 6, §10.3);
-* ``StateDependentExploration``: ``a = f(s) + Theta_hat s`` with ``Theta_hat_ji ~ N(0, sigma_hat_ji^2)``
-  drawn once per episode (SDE, [RS10] eq. 24-27, §10.2).
-
-Each explorer returns the per-step score with respect to the mean action, ``d log pi / d f``
-``(N, T, A)``, which the learner chains through ``controller.jacobian`` (``(M, A, P)``) into
-``grad_theta log pi``, and the episode-summed score with respect to its own parameters, which are
-always the *logs* of its standard deviations (so additive updates keep them positive, §2.3).
-
-Learners: ``StepREINFORCE`` (§10.1 with the baselines of §2.1 over episode-summed scores) and
-``StepENAC`` (§2.4: regress returns on ``psi_i = [sum_t gamma^t grad log pi, 1]``). A task is any
-object with ``run(policy, n_episodes, rng) -> Episodes`` where ``policy(obs (N, O), t) -> (N, A)``
-and Episodes has ``observations (N, T, O)``, ``actions (N, T, A)``, ``rewards (N, T)``,
-``alive (N, T)`` and ``returns (N,)``.
+Learners: ``StepREINFORCE`` ([Wil92]; [RS10] eq. 7-9, with the baselines of [PS08]) and
+``StepENAC`` ([PS08] episodic natural actor-critic: regress returns on
+``psi_i = [sum_t gamma^t grad log pi, 1]``).
 
 Caveat: SDE and held noise share one draw across several steps, yet their per-step scores are
-summed as if the steps were independent (as the spec and [RS10] prescribe). That sum is not the
-score of the episode's likelihood: on a T-step bandit with i.i.d. isotropic contexts the SDE
-REINFORCE estimate is ``(1 + (T - 1) / O)`` times the true gradient (tests/test_step_based.py), so
-these explorers need smaller REINFORCE learning rates than i.i.d. Gaussian noise.
+summed as if the steps were independent (as [RS10] prescribes). That sum is not the score of the
+episode's likelihood: on a T-step bandit with i.i.d. isotropic contexts the SDE REINFORCE estimate
+is ``(1 + (T - 1) / O)`` times the true gradient (tests/test_step_based.py), so these explorers need
+smaller REINFORCE learning rates than i.i.d. Gaussian noise.
 """
 
 from __future__ import annotations
@@ -33,253 +24,14 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from policysearch._validation import as_float_array, check_choice, check_int, check_positive, check_std
+from policysearch._validation import as_float_array, check_choice, check_int, check_positive
+from policysearch.policies.explorers import EXPLORERS
+from policysearch.policies.stochastic import StochasticPolicy, episode_scores
 from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, handle_nonfinite
+from policysearch.tasks.base import check_episodes
 
 BASELINES = ("none", "mean", "optimal")
 NORMALIZATIONS = ("none", "gradient-norm", "standardize-returns")
-VARIANCE_FLOOR = 1e-12  # §10.2: guard sigma_j^2(s) >= 1e-12 (a zero state means zero exploration)
-PYBRAIN_NORMAL_STD = 1.0  # PyBrain NormalExplorer(sigma=0.): expln(0) = 1
-PYBRAIN_SDE_STD = float(np.exp(-2.0))  # PyBrain StateDependentExplorer(sigma=-2.): expln(-2) = e^-2 ~ 0.135
-
-
-def _positive_std(std, shape: tuple[int, ...]) -> np.ndarray:
-    if len(shape) == 2:
-        try:
-            per_action = np.shape(std) == shape[:1]
-        except ValueError:  # ragged nested lists: check_std names the problem
-            per_action = False
-        if per_action:  # one std per action, shared by all inputs (PyBrain's SDE shape)
-            return np.array(np.broadcast_to(check_std(std, shape[:1])[:, None], shape))
-    return check_std(std, shape, broadcast=True)
-
-
-def _check_rows(name: str, value, width: int, n: int | None = None) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != width or (n is not None and arr.shape[0] != n):
-        rows = "N" if n is None else str(n)
-        raise ValueError(f"{name} must have shape ({rows}, {width}), got {arr.shape}")
-    return arr
-
-
-def _weights(alive, weights) -> np.ndarray:
-    alive = np.asarray(alive, dtype=bool)
-    return alive.astype(float) if weights is None else np.where(alive, np.asarray(weights, dtype=float), 0.0)
-
-
-class GaussianActionNoise:
-    """``a_t = f(s_t) + sigma * z_t``, ``z_t ~ N(0, I)`` i.i.d. per step (§10.1).
-
-    Args:
-        n_actions: action dimension ``A``.
-        std: initial ``sigma``, scalar or ``(A,)``; ``params`` is ``log sigma (A,)``.
-    """
-
-    def __init__(self, n_actions: int = 1, std=PYBRAIN_NORMAL_STD) -> None:
-        check_int("n_actions", n_actions, 1)
-        self.n_actions = int(n_actions)
-        self.set_params(np.log(_positive_std(std, (self.n_actions,))))
-
-    @property
-    def n_params(self) -> int:
-        return self._log_std.size
-
-    @property
-    def params(self) -> np.ndarray:
-        return self._log_std.ravel().copy()
-
-    def set_params(self, params) -> None:
-        params = np.asarray(params, dtype=float)
-        shape = getattr(self, "_log_std", params).shape
-        if params.size != int(np.prod(shape)) or not np.all(np.isfinite(params)):
-            raise ValueError(f"exploration params must be {int(np.prod(shape))} finite log-stds, got {params!r}")
-        self._log_std = params.reshape(shape).copy()
-
-    @property
-    def std(self) -> np.ndarray:
-        return np.exp(self._log_std)
-
-    def begin(self, rng: np.random.Generator, n_episodes: int) -> None:
-        """Start ``n_episodes`` episodes (i.i.d. noise needs no per-episode draws)."""
-
-    def perturb(self, rng: np.random.Generator, mean_actions, obs, t: int) -> np.ndarray:
-        """Explorative actions ``(N, A)`` around the controller outputs ``mean_actions (N, A)``."""
-        mean_actions = _check_rows("mean_actions", mean_actions, self.n_actions)
-        return mean_actions + self.std * rng.standard_normal(mean_actions.shape)
-
-    def score(self, obs, actions, mean_actions, alive, weights=None) -> tuple[np.ndarray, np.ndarray]:
-        """Scores of the actions ``(N, T, A)``; ``weights (N, T)`` (default: ``alive``) scale each step.
-
-        Returns ``d log pi_t / d f_t`` per step ``(N, T, A)`` and ``sum_t w_t d log pi_t / d log sigma``
-        ``(N, A)``: eq. 7-9 of [RS10], ``((a - f)^2 - sigma^2) / sigma^3`` times ``sigma`` for log sigma.
-        """
-        w = self._step_mask(_weights(alive, weights))
-        diff, var = np.asarray(actions) - np.asarray(mean_actions), self.std**2
-        score_mean = w[..., None] * diff / var
-        score_log_std = np.einsum("nt,nta->na", w, diff**2 / var - 1.0)
-        return score_mean, score_log_std
-
-    def _step_mask(self, w: np.ndarray) -> np.ndarray:
-        return w
-
-    def _kwargs(self) -> dict:
-        return {"n_actions": self.n_actions}
-
-    def state_dict(self) -> dict:
-        return {"type": type(self).__name__, "kwargs": self._kwargs(), "params": self.params}
-
-    @classmethod
-    def from_state_dict(cls, state: dict):
-        explorer = cls(**state["kwargs"])
-        explorer.set_params(np.asarray(state["params"], dtype=float))
-        return explorer
-
-
-class HeldActionNoise(GaussianActionNoise):
-    """Gaussian action noise redrawn with probability ``p`` per step, else held ([RS10] Fig. 6, §10.3).
-
-    With ``score_only_at_resampling=False`` (the spec's default, what PyBrain's REINFORCE with a
-    noise-holding explorer computes) every step contributes the §10.1 score of its held noise;
-    with ``True`` only the steps that drew fresh noise do. ``p = 1`` is ``GaussianActionNoise``
-    draw for draw.
-    """
-
-    def __init__(
-        self, n_actions: int = 1, std=PYBRAIN_NORMAL_STD, p: float = 0.25, score_only_at_resampling: bool = False
-    ) -> None:
-        # default p = 0.25: [RS10] Fig. 6, as fast as 0.125 and the faster of the tried {1, .5, .25, .125}
-        if isinstance(p, bool) or not isinstance(p, numbers.Real) or not 0.0 < float(p) <= 1.0:
-            raise ValueError(f"p (perturbation probability) must be a number in (0, 1], got {p!r}")
-        if not isinstance(score_only_at_resampling, (bool, np.bool_)):
-            raise ValueError(f"score_only_at_resampling must be True or False, got {score_only_at_resampling!r}")
-        super().__init__(n_actions, std)
-        self.p, self.score_only_at_resampling = float(p), bool(score_only_at_resampling)
-        self._held, self._resampled = None, []
-
-    def begin(self, rng: np.random.Generator, n_episodes: int) -> None:
-        self._held, self._resampled = None, []
-
-    def perturb(self, rng: np.random.Generator, mean_actions, obs, t: int) -> np.ndarray:
-        mean_actions = _check_rows("mean_actions", mean_actions, self.n_actions)
-        n = mean_actions.shape[0]
-        if t == 0 or self._held is None or self._held.shape != mean_actions.shape:
-            self._held, self._resampled, fresh_rows = None, [], np.ones(n, dtype=bool)
-        else:  # no uniform draw at p = 1, so the stream equals GaussianActionNoise's
-            fresh_rows = np.ones(n, dtype=bool) if self.p == 1.0 else rng.random(n) < self.p
-        fresh = rng.standard_normal(mean_actions.shape)
-        self._held = fresh if self._held is None else np.where(fresh_rows[:, None], fresh, self._held)
-        self._resampled.append(fresh_rows)
-        return mean_actions + self.std * self._held
-
-    def _step_mask(self, w: np.ndarray) -> np.ndarray:
-        if not self.score_only_at_resampling:
-            return w
-        n, steps = w.shape
-        if not self._resampled or self._resampled[0].shape[0] != n or len(self._resampled) > steps:
-            raise ValueError("score_only_at_resampling needs score() right after a rollout of the same episodes")
-        mask = np.zeros((n, steps), dtype=bool)
-        mask[:, : len(self._resampled)] = np.stack(self._resampled, axis=1)
-        return w * mask
-
-    def _kwargs(self) -> dict:
-        return {"n_actions": self.n_actions, "p": self.p, "score_only_at_resampling": self.score_only_at_resampling}
-
-
-class StateDependentExploration(GaussianActionNoise):
-    """SDE: ``a = f(s) + Theta_hat s`` with ``Theta_hat_ji ~ N(0, sigma_hat_ji^2)`` per episode (§10.2).
-
-    Args:
-        n_inputs: state (observation) dimension ``O``; add a constant input for a bias term.
-        n_actions: action dimension ``A``.
-        std: initial ``sigma_hat``: scalar, ``(A,)`` (one per action) or ``(A, O)``; ``params`` is
-            ``log sigma_hat`` flattened row-major, ``(A * O,)``.
-    """
-
-    def __init__(self, n_inputs: int = 4, n_actions: int = 1, std=PYBRAIN_SDE_STD) -> None:
-        check_int("n_inputs", n_inputs, 1)
-        check_int("n_actions", n_actions, 1)
-        self.n_inputs, self.n_actions = int(n_inputs), int(n_actions)
-        self.set_params(np.log(_positive_std(std, (self.n_actions, self.n_inputs))))
-        self._theta_hat = None
-
-    def begin(self, rng: np.random.Generator, n_episodes: int) -> None:
-        """Draw one exploration matrix per episode, ``(N, A, O)`` ([RS10] eq. 24)."""
-        self._theta_hat = self.std * rng.standard_normal((n_episodes, self.n_actions, self.n_inputs))
-
-    def perturb(self, rng: np.random.Generator, mean_actions, obs, t: int) -> np.ndarray:
-        if self._theta_hat is None:
-            raise ValueError("StateDependentExploration.perturb() before begin(): draw the episodes' matrices first")
-        n = self._theta_hat.shape[0]
-        mean_actions = _check_rows("mean_actions", mean_actions, self.n_actions, n)
-        obs = _check_rows("obs", obs, self.n_inputs, n)
-        return mean_actions + np.einsum("nao,no->na", self._theta_hat, obs)
-
-    def score(self, obs, actions, mean_actions, alive, weights=None) -> tuple[np.ndarray, np.ndarray]:
-        """As ``GaussianActionNoise.score`` with ``sigma_j^2(s) = sum_i (s_i sigma_hat_ji)^2`` ([RS10] eq. 25).
-
-        The exploration part is ``sum_t w_t ((a_j - f_j)^2 - sigma_j^2) / sigma_j^4 s_i^2 sigma_hat_ji``
-        ([RS10] eq. 27) times ``sigma_hat_ji`` (log parameterisation), flattened to ``(N, A * O)``.
-        """
-        w = _weights(alive, weights)
-        s2 = np.asarray(obs, dtype=float) ** 2
-        diff = np.asarray(actions) - np.asarray(mean_actions)
-        sigma_hat = self.std
-        var = np.maximum(s2 @ (sigma_hat**2).T, VARIANCE_FLOOR)  # (N, T, A)
-        score_mean = w[..., None] * diff / var
-        coef = w[..., None] * (diff**2 - var) / var**2
-        score_sigma_hat = np.einsum("nta,nto->nao", coef, s2) * sigma_hat  # eq. 27
-        return score_mean, (score_sigma_hat * sigma_hat).reshape(len(w), -1)
-
-    def _kwargs(self) -> dict:
-        return {"n_inputs": self.n_inputs, "n_actions": self.n_actions}
-
-
-EXPLORERS = {cls.__name__: cls for cls in (GaussianActionNoise, HeldActionNoise, StateDependentExploration)}
-
-
-def check_episodes(episodes, n: int | None = None):
-    """Validated ``(observations (N,T,O), actions (N,T,A), rewards (N,T), alive (N,T) bool)``.
-
-    Entries of steps that were not taken are set to 0 so that they cannot poison the sums.
-    """
-    try:
-        obs, actions = np.asarray(episodes.observations, float), np.asarray(episodes.actions, float)
-        rewards, alive = np.asarray(episodes.rewards, float), np.asarray(episodes.alive)
-    except AttributeError as err:
-        raise ValueError(f"task.run must return Episodes with observations, actions, rewards, alive: {err}") from None
-    if obs.ndim != 3 or obs.shape[0] == 0 or (n is not None and obs.shape[0] != n):
-        raise ValueError(f"observations must have shape ({n or 'N'}, T, O), got {obs.shape}")
-    N, T = obs.shape[:2]
-    for name, arr, ndim in (("actions", actions, 3), ("rewards", rewards, 2), ("alive", alive, 2)):
-        if arr.ndim != ndim or arr.shape[:2] != (N, T):
-            raise ValueError(f"{name} must have shape ({N}, {T}{', A' if ndim == 3 else ''}), got {arr.shape}")
-    if alive.dtype != bool:
-        raise ValueError(f"alive must be a bool array, got dtype {alive.dtype}")
-    if not (np.all(np.isfinite(obs[alive])) and np.all(np.isfinite(actions[alive]))):
-        raise ValueError("observations and actions of the steps taken must be finite")
-    obs, actions = np.where(alive[..., None], obs, 0.0), np.where(alive[..., None], actions, 0.0)
-    return obs, actions, np.where(alive, rewards, 0.0), alive
-
-
-def episode_scores(controller, params, explorer, episodes, weights=None, include_exploration=True) -> np.ndarray:
-    """Episode-summed scores ``sum_t w_t grad log pi(a_t | s_t)``, ``(N, P [+ n_expl])``.
-
-    ``grad_theta log pi_t = J_f(s_t)^T d log pi_t / d f_t`` (§10.1), ``J_f`` from ``controller.jacobian``.
-    """
-    obs, actions, _, alive = check_episodes(episodes)
-    params = np.asarray(params, dtype=float)
-    n, steps, n_act = actions.shape
-    taken = obs[alive]  # (M, O): the controller is evaluated only where a step was taken
-    mean_actions = np.zeros_like(actions)
-    mean_actions[alive] = controller(params, taken)
-    score_mean, score_expl = explorer.score(obs, actions, mean_actions, alive, weights)
-    jac = np.asarray(controller.jacobian(params, taken), dtype=float)
-    if jac.shape != (len(taken), n_act, params.size):
-        raise ValueError(f"controller.jacobian must return shape {(len(taken), n_act, params.size)}, got {jac.shape}")
-    per_step = np.zeros((n, steps, params.size))
-    per_step[alive] = np.einsum("map,ma->mp", jac, score_mean[alive])
-    theta_scores = per_step.sum(axis=1)
-    return np.hstack([theta_scores, score_expl]) if include_exploration else theta_scores
 
 
 def _check_config(cfg) -> None:
@@ -376,29 +128,17 @@ class _StepLearner:
     def n_scores(self) -> int:
         return self._params.size + (self.explorer.n_params if self.config.learn_exploration else 0)
 
-    def rollout(self, task, rng: np.random.Generator):
-        """Run ``n_episodes`` explorative episodes: ``task.run(policy, N, rng)`` -> Episodes."""
-        self.explorer.begin(rng, self.n_episodes)
-        params, controller, explorer = self._params.copy(), self.controller, self.explorer
-
-        def policy(obs, t):
-            return explorer.perturb(rng, controller(params, obs), obs, t)
-
-        return task.run(policy, self.n_episodes, rng)
+    def ask(self, rng: np.random.Generator) -> StochasticPolicy:
+        """The explorative policy for the next ``n_episodes`` episodes; it draws from ``rng``."""
+        return StochasticPolicy(self.controller, self._params, self.explorer, self.n_episodes, rng)
 
     def _returns_and_scores(self, episodes, discount_scores: bool) -> tuple[np.ndarray, np.ndarray]:
         _, _, rewards, alive = check_episodes(episodes)
         discount = self.config.gamma ** np.arange(rewards.shape[1])
         returns = handle_nonfinite(rewards @ discount, self.config.nonfinite, self.config.penalty)
         weights = np.broadcast_to(discount, alive.shape) if discount_scores else None
-        scores = episode_scores(
-            self.controller,
-            self._params,
-            self.explorer,
-            episodes,
-            weights,
-            include_exploration=self.config.learn_exploration,
-        )
+        scores = episode_scores(self.controller, self._params, self.explorer, episodes, weights,
+                                include_exploration=self.config.learn_exploration)
         if self.config.normalize == "standardize-returns":
             spread = returns.std()
             returns = (returns - returns.mean()) / (spread if spread > 0 else 1.0)
@@ -429,12 +169,10 @@ class _StepLearner:
         self.last_gradient = grad
         self.iteration += 1
 
-    def iterate(self, task, rng: np.random.Generator) -> np.ndarray:
-        """Roll out a batch, update, and return the batch's undiscounted returns ``(N,)``."""
-        episodes = self.rollout(task, rng)
+    def tell(self, episodes) -> None:
+        """Update from the ``Episodes`` of the policy ``ask`` gave (``n_episodes`` of them)."""
         check_episodes(episodes, self.n_episodes)
         self.update(episodes)
-        return np.asarray(episodes.returns, dtype=float)
 
     def state_dict(self) -> dict:
         return {

@@ -1,4 +1,4 @@
-"""The homework's 2-DoF planar ball throw (spec ball_throw.md; course env ``Pend2dBallThrowDMP``).
+"""The homework's 2-DoF planar ball throw ([HW]; course env ``Pend2dBallThrowDMP``).
 
 Each joint is a decoupled double integrator driven by a PD controller that tracks one DMP
 per joint. Up to the release step the ball sits in the hand; afterwards it flies
@@ -10,6 +10,8 @@ linear, every joint trajectory is an affine function of theta. ``evaluate`` uses
 the joint response to each unit weight is simulated once at construction (with the same
 time-stepping code as ``rollout``), and a batch is then a few small matrix products plus
 the closed-form flight of the ball, with no Python loop over samples or time steps.
+
+Keys such as [HW] refer to docs/references.md.
 """
 
 from __future__ import annotations

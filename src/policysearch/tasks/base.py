@@ -1,7 +1,9 @@
-"""The episodic-task protocol every optimizer works against, and seeded evaluation."""
+"""The task contracts: episodic tasks (``evaluate`` a batch of parameter vectors, with seeded
+evaluation for the backends) and step tasks (``run`` a policy, return ``Episodes``)."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -62,3 +64,79 @@ def evaluate_seeded(task, thetas: np.ndarray, seeds) -> np.ndarray:
     if returns.shape != (thetas.shape[0],):
         raise ValueError(f"{task!r} returned shape {returns.shape} for {thetas.shape[0]} samples; expected ({thetas.shape[0]},)")
     return returns
+
+
+# ---- step-based learning: the task runs a policy, the learner reads the episodes -----------------
+@runtime_checkable
+class Policy(Protocol):
+    """A stochastic policy over a batch of episodes: ``policy(observations (N, O), t) -> actions (N, A)``."""
+
+    def __call__(self, observations: np.ndarray, t: int) -> np.ndarray: ...
+
+
+@runtime_checkable
+class StepTask(Protocol):
+    """A task that runs whole episodes of any policy and reports every step.
+
+    ``run(policy, n_episodes, rng)`` calls ``policy`` once per time step with all live episodes'
+    observations and returns ``Episodes``. A step task also offers ``controller``, the
+    deterministic controller its learners perturb by default.
+    """
+
+    observation_dim: int
+    action_dim: int
+
+    def run(self, policy: Policy, n_episodes: int, rng: np.random.Generator) -> "Episodes": ...
+
+
+@dataclass(frozen=True)
+class Episodes:
+    """A batch of N episodes of at most T steps; entries of steps not taken are 0.
+
+    ``terminated`` (failed: the task ended the episode, on any step including the last) and
+    ``truncated`` (survived to the time limit) are exclusive; an episode is one or the other.
+    ``info`` holds per-episode arrays whose first axis is N (e.g. ``"states"``).
+    """
+
+    observations: np.ndarray  # (N, T, O) observation before the action at step t
+    actions: np.ndarray  # (N, T, A) the policy's actions
+    rewards: np.ndarray  # (N, T) 0 where no step was taken
+    alive: np.ndarray  # (N, T) bool, True where step t was taken
+    terminated: np.ndarray  # (N,) bool: ended by failure
+    truncated: np.ndarray  # (N,) bool: reached the time limit
+    returns: np.ndarray  # (N,) undiscounted sums of the rewards (-inf for a diverged episode)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Steps taken per episode ``(N,)``."""
+        return np.asarray(self.alive).sum(axis=1)
+
+
+def check_episodes(episodes, n: int | None = None):
+    """Validated ``(observations (N,T,O), actions (N,T,A), rewards (N,T), alive (N,T) bool)``.
+
+    Entries of steps that were not taken are set to 0 so that they cannot poison the sums.
+    Raises ``ValueError`` naming the field and the expected shape.
+    """
+    if not isinstance(episodes, Episodes):
+        raise ValueError(f"a step task's run() must return policysearch.tasks.Episodes, got {type(episodes).__name__}")
+    obs, actions = np.asarray(episodes.observations, float), np.asarray(episodes.actions, float)
+    rewards, alive = np.asarray(episodes.rewards, float), np.asarray(episodes.alive)
+    if obs.ndim != 3 or obs.shape[0] == 0 or (n is not None and obs.shape[0] != n):
+        raise ValueError(f"observations must have shape ({n or 'N'}, T, O), got {obs.shape}")
+    N, T = obs.shape[:2]
+    for name, arr, ndim in (("actions", actions, 3), ("rewards", rewards, 2), ("alive", alive, 2)):
+        if arr.ndim != ndim or arr.shape[:2] != (N, T):
+            raise ValueError(f"{name} must have shape ({N}, {T}{', A' if ndim == 3 else ''}), got {arr.shape}")
+    if alive.dtype != bool:
+        raise ValueError(f"alive must be a bool array, got dtype {alive.dtype}")
+    for name in ("terminated", "truncated", "returns"):
+        if np.shape(getattr(episodes, name)) != (N,):
+            raise ValueError(f"{name} must have shape ({N},), got {np.shape(getattr(episodes, name))}")
+    if np.any(np.asarray(episodes.terminated) & np.asarray(episodes.truncated)):
+        raise ValueError("an episode cannot be both terminated (failed) and truncated (survived)")
+    if not (np.all(np.isfinite(obs[alive])) and np.all(np.isfinite(actions[alive]))):
+        raise ValueError("observations and actions of the steps taken must be finite")
+    obs, actions = np.where(alive[..., None], obs, 0.0), np.where(alive[..., None], actions, 0.0)
+    return obs, actions, np.where(alive, rewards, 0.0), alive

@@ -8,7 +8,8 @@ Episodes last at most 200 steps and end early when ``|theta| > 0.7`` rad or ``|s
 Two forms that agree step for step (bit for bit, given the same initial state and actions):
 
 * ``simulate`` / ``CartPoleBalance``: numpy over a batch of N episodes, loop over time only.
-* ``CartPoleBalanceEnv``: a gymnasium environment, registered as ``policysearch/CartPoleBalance-v0``.
+* ``CartPoleBalanceEnv`` (``tasks/cartpole_env.py``): a gymnasium environment, registered as
+  ``policysearch/CartPoleBalance-v0``.
 
 ``CartPoleConfig.pybrain2010_compat`` (default False: the correct Barto-Sutton-Anderson physics)
 reproduces the PyBrain code that produced [RS10]'s 2010 curves, in which
@@ -21,24 +22,21 @@ Items 1-2 are the spec's §1.1 caveats; item 3 is in the same PyBrain ``_derivs`
 ``pybrain/rl/environments/cartpole/cartpole.py``) and is fixed by the same later commit, so the
 flag reproduces it too. Use the flag only for side-by-side checks against the 2010 results.
 
-``GymEpisodicTask`` turns any gymnasium environment and a flat-parameter controller into an
-``EpisodicTask`` (one environment episode per parameter vector).
+``CartPoleBalance`` is both an episodic task (``evaluate``: one episode per parameter vector) and
+a step task (``run``: episodes of any policy, as ``Episodes``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import ClassVar
 
-import gymnasium
 import numpy as np
 
-from policysearch._validation import as_batch, check_int, check_positive, finite_or_minus_inf
-from policysearch.primitives.controllers import LinearController
-from policysearch.tasks.base import check_seeds
+from policysearch._validation import as_batch, check_int, check_positive
+from policysearch.policies.controllers import LinearController
+from policysearch.tasks.base import Episodes, check_seeds
 
-ENV_ID = "policysearch/CartPoleBalance-v0"
 STATE_DIM = 4
 _OBS_SCALE = np.array([3.0, np.pi, np.pi, np.pi])  # PyBrain sensor limits, applied in sensor order (§1.1)
 
@@ -180,23 +178,6 @@ def lqr_weights(cfg: CartPoleConfig = CartPoleConfig(), state_cost=(10.0, 1.0, 1
 
 
 # ---- batched episodes -------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Episodes:
-    """A batch of N episodes of at most T = n_steps steps. Entries after an episode ended are 0."""
-
-    observations: np.ndarray  # (N, T, 4) observation before the action at step t
-    actions: np.ndarray  # (N, T, 1) controller outputs a_t (before force scaling/clipping)
-    rewards: np.ndarray  # (N, T) 0 after an episode ended
-    alive: np.ndarray  # (N, T) bool, True where step t was taken
-    returns: np.ndarray  # (N,) undiscounted sums
-    states: np.ndarray | None = None  # (N, T + 1, 4) x_0 .. x_T, held at the last state after the end
-
-    @property
-    def lengths(self) -> np.ndarray:
-        """Steps taken per episode ``(N,)``."""
-        return self.alive.sum(axis=1)
-
-
 def _rollout(policy, n_episodes, rng, cfg, initial, record, diverge_to_minus_inf=False):
     """The batched episodes. Non-finite actions of live episodes raise ``ValueError``, or, with
     ``diverge_to_minus_inf`` (controllers whose huge parameters overflow), end those episodes
@@ -210,7 +191,7 @@ def _rollout(policy, n_episodes, rng, cfg, initial, record, diverge_to_minus_inf
             raise ValueError(f"initial must have shape ({n_episodes}, 4) (n_episodes rows), got {x.shape}")
     n, horizon = n_episodes, cfg.n_steps
     live = np.ones(n, dtype=bool)
-    diverged = np.zeros(n, dtype=bool)
+    diverged, terminated = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
     rewards = np.zeros((n, horizon))
     if record:
         obs_rec, act_rec = np.zeros((n, horizon, 4)), np.zeros((n, horizon, 1))
@@ -243,13 +224,14 @@ def _rollout(policy, n_episodes, rng, cfg, initial, record, diverge_to_minus_inf
         x = np.where(live[:, None], x_next, x)  # ended episodes stay where they failed
         if record:
             states[:, t + 1] = x
+        terminated |= live & failed  # a failure on the last step is a failure too
         live &= ~failed
     returns = rewards.sum(axis=1)
     if diverged.any():
         returns[diverged] = -np.inf
     if not record:
         return returns
-    return Episodes(obs_rec, act_rec, rewards, alive, returns, states)
+    return Episodes(obs_rec, act_rec, rewards, alive, terminated, ~terminated, returns, {"states": states})
 
 
 def simulate(policy: Callable, n_episodes: int, rng: np.random.Generator, cfg: CartPoleConfig = CartPoleConfig(),
@@ -309,142 +291,9 @@ class CartPoleBalance:
         return _rollout(self._policy(thetas), thetas.shape[0], None, self.config, initial, record=False,
                         diverge_to_minus_inf=True)
 
+    observation_dim = STATE_DIM  # the step-task contract (tasks.base.StepTask)
+    action_dim = 1
+
     def run(self, policy: Callable, n_episodes: int, rng: np.random.Generator, initial=None) -> Episodes:
-        """``simulate`` with this task's config (for step-based learners)."""
+        """``simulate`` with this task's config: ``Episodes`` of any policy (for step-based learners)."""
         return simulate(policy, n_episodes, rng, self.config, initial)
-
-
-# ---- gymnasium environment -----------------------------------------------------------------
-class CartPoleBalanceEnv(gymnasium.Env):
-    """The same task, one episode at a time. ``gymnasium.make("policysearch/CartPoleBalance-v0")``.
-
-    The action is the controller output ``a`` (shape (1,)); the force is ``clip(50 a, -50, 50)``
-    exactly as in ``simulate``, and each step is ``rk4_step`` on a batch of one, so trajectories
-    are bit-identical to ``simulate`` given the same initial state and actions. ``reset(seed=s)``
-    draws the initial state with ``initial_states(self.np_random, 1, cfg)[0]`` (hence the same as
-    ``simulate(..., rng=np.random.default_rng(s))`` for one episode); ``options={"initial_state":
-    x}`` sets it instead. Failure -> ``terminated``; reaching n_steps -> ``truncated``.
-    ``info["state"]`` holds the unscaled state.
-    """
-
-    metadata: ClassVar[dict] = {"render_modes": [], "render_fps": 50}
-
-    def __init__(self, config: CartPoleConfig | None = None, render_mode=None, **overrides) -> None:
-        super().__init__()
-        if render_mode is not None:
-            raise ValueError(f"render_mode must be None (no rendering), got {render_mode!r}")
-        config = CartPoleConfig() if config is None else config
-        self.config = replace(config, **overrides) if overrides else config
-        self.render_mode = None
-        self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
-        self.action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float64)
-        self._state: np.ndarray | None = None
-        self._t = 0
-        self._done = False
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        if options and options.get("initial_state") is not None:
-            state = as_batch("options['initial_state']", options["initial_state"], (4,))
-            if state.shape[0] != 1:
-                raise ValueError(f"options['initial_state'] must have shape (4,), got {state.shape[1:]}")
-        else:
-            state = initial_states(self.np_random, 1, self.config)
-        self._state, self._t, self._done = state, 0, False
-        return observe(state)[0], {"state": state[0].copy()}
-
-    def step(self, action):
-        if self._state is None or self._done:
-            raise RuntimeError("call reset() before step() (the episode has not started or has ended)")
-        a = np.asarray(action, dtype=float)
-        if a.shape != (1,):
-            raise ValueError(f"action must have shape (1,), got {a.shape}")
-        if not np.isfinite(a[0]):
-            raise ValueError(f"action must be finite, got {a[0]!r}")
-        force = _force(a, self.config)
-        self._state = rk4_step(self._state, force, self.config)
-        self._t += 1
-        reward, failed = step_reward(self._state, self._t, self.config)
-        terminated = bool(failed[0])
-        truncated = not terminated and self._t >= self.config.n_steps
-        self._done = terminated or truncated
-        info = {"state": self._state[0].copy(), "force": float(force[0]), "t": self._t}
-        return observe(self._state)[0], float(reward[0]), terminated, truncated, info
-
-
-if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="policysearch.tasks.cartpole:CartPoleBalanceEnv")
-
-
-# ---- generic adapter ----------------------------------------------------------------------------
-class GymEpisodicTask:
-    """EpisodicTask from a gymnasium environment and a flat-parameter controller.
-
-    ``evaluate(thetas (N, dim), rng)`` runs one episode per row, the controller taking its
-    parameters from the row: ``a = controller(theta, observation_fn(obs)[None])[0]``, reshaped to
-    the action space (and clipped to its bounds when ``clip_actions``). Episode seeds are drawn in
-    one call, ``rng.integers(0, 2**31, size=N)``, and passed to ``env.reset(seed=...)``. An episode
-    ends at ``terminated``/``truncated`` or after ``n_steps`` steps (None: the env must end it).
-    Environments step one episode at a time, so unlike ``CartPoleBalance`` this loops over N.
-    """
-
-    def __init__(self, env_id_or_factory, controller, n_steps: int | None = None,
-                 observation_fn: Callable | None = None, *, clip_actions: bool = True, env_kwargs: dict | None = None):
-        if isinstance(env_id_or_factory, str):
-            self.env = gymnasium.make(env_id_or_factory, **(env_kwargs or {}))
-        elif callable(env_id_or_factory):
-            self.env = env_id_or_factory(**(env_kwargs or {}))
-        else:
-            raise ValueError(f"env_id_or_factory must be an environment id or a callable, got {env_id_or_factory!r}")
-        check_int("n_steps", n_steps, 1, allow_none=True)
-        space = self.env.action_space
-        if not isinstance(space, gymnasium.spaces.Box):
-            raise ValueError(f"the environment's action space must be a Box, got {space!r}")
-        if int(np.prod(space.shape)) != controller.n_outputs:
-            raise ValueError(f"controller has {controller.n_outputs} outputs but the action space has shape {space.shape}")
-        self.controller, self.n_steps, self.clip_actions = controller, n_steps, bool(clip_actions)
-        self.observation_fn = observation_fn
-        self.dim = int(controller.n_params)
-
-    def __repr__(self) -> str:
-        return f"GymEpisodicTask(env={self.env!r}, controller={self.controller!r}, n_steps={self.n_steps})"
-
-    def _action(self, theta: np.ndarray, obs) -> np.ndarray:
-        x = np.asarray(obs if self.observation_fn is None else self.observation_fn(obs), dtype=float).reshape(1, -1)
-        space = self.env.action_space
-        with np.errstate(over="ignore", invalid="ignore"):  # huge parameters: checked in episode_return
-            a = self.controller(theta, x)[0].reshape(space.shape)
-            if self.clip_actions:
-                a = np.clip(a, space.low, space.high)
-            return a.astype(space.dtype)
-
-    def episode_return(self, theta: np.ndarray, seed: int | None) -> float:
-        """Undiscounted return of one episode with parameters ``theta (dim,)``; -inf if the
-        controller's output overflows (a divergence, as in ``CartPoleBalance``)."""
-        obs, _ = self.env.reset(seed=seed)
-        total, t = 0.0, 0
-        while self.n_steps is None or t < self.n_steps:
-            action = self._action(theta, obs)
-            if not np.all(np.isfinite(action)):
-                return -np.inf
-            obs, reward, terminated, truncated, _ = self.env.step(action)
-            total += float(reward)
-            t += 1
-            if terminated or truncated:
-                break
-        return total
-
-    def evaluate(self, thetas: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Returns ``(N,)``, one seeded episode per row of ``thetas (N, dim)``."""
-        thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
-        return self.evaluate_seeded(thetas, rng.integers(0, 2**31, size=thetas.shape[0]))
-
-    def evaluate_seeded(self, thetas: np.ndarray, seeds) -> np.ndarray:
-        """Returns ``(N,)``; episode ``i`` runs from ``env.reset(seed=seeds[i])``. Finite or -inf
-        (an overflowing controller, or an environment whose rewards are not finite); never NaN."""
-        thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
-        seeds = check_seeds(seeds, thetas.shape[0])
-        return finite_or_minus_inf([self.episode_return(theta, int(seed)) for theta, seed in zip(thetas, seeds)])
-
-    def close(self) -> None:
-        self.env.close()

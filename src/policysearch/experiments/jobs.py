@@ -1,0 +1,201 @@
+"""Jobs and their scheduling: every repetition of every setting is a job that advances one
+iteration at a time, in lock-step rounds.
+
+Episodic jobs (the ``Optimizer`` protocol: ``ask(rng) -> thetas``, ``tell(thetas, returns)``)
+that share a task are evaluated in one batch per round (so 40 repetitions of a 2-sample
+cart-pole run cost about one batch of 80), each sample's simulation seed coming from (seed,
+repetition, iteration, sample index). Step-based jobs (the ``StepLearner`` protocol:
+``ask(rng) -> policy``, ``tell(episodes)``) run their episodes on the task in whichever process
+advances them. Which protocol a job follows is its optimizer's ``family`` in the registry.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from policysearch.errors import NonFiniteError
+from policysearch.experiments.config import Setting
+from policysearch.experiments.registry import family, make_task, optimizer_for
+from policysearch.experiments.seeding import sample_seeds, search_rng
+from policysearch.tasks.base import evaluate_seeded
+
+
+_TASK_CACHE: dict[tuple, object] = {}
+
+
+def task_key(setting: Setting) -> tuple[str, str]:
+    """Settings with equal keys share one task object (and so one evaluation batch)."""
+    return setting.task, json.dumps(setting.task_options, sort_keys=True)
+
+
+def task_for(setting: Setting):
+    """The setting's task, built once per process and shared by settings with the same spec."""
+    key = task_key(setting)
+    if key not in _TASK_CACHE:
+        _TASK_CACHE[key] = make_task(setting.task, setting.task_options)
+    return _TASK_CACHE[key]
+
+
+@dataclass
+class Job:
+    """One repetition of one setting: its optimizer, search generator and progress."""
+
+    setting_index: int
+    repetition: int
+    optimizer_name: str  # registry name: which protocol the optimizer follows
+    optimizer: object
+    rng: np.random.Generator
+    iteration: int = 0  # iterations finished
+    episodes: int = 0  # rollouts used
+    diverged_at: int = -1
+    done: bool = False
+    seconds_per_iteration: float | None = None  # measured, to size job segments
+
+    @property
+    def step_based(self) -> bool:
+        return family(self.optimizer_name) == "step-based"
+
+
+def new_job(settings, index: int, rep: int) -> Job:
+    s = settings[index]
+    task = task_for(s)
+    job = Job(index, rep, s.optimizer, optimizer_for(s, task), search_rng(s.seed, rep))
+    mark_done(job, s)
+    return job
+
+
+def mark_done(job: Job, setting: Setting) -> None:
+    budget = setting.episodes if setting.episodes is not None else np.inf
+    if job.iteration >= setting.iterations or job.episodes >= budget:
+        job.done = True
+
+
+def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seeded, on_divergence: str = "error"):
+    """Advance unfinished ``jobs`` by up to ``n_iterations`` lock-step iterations, in place.
+
+    ``evaluate(task, thetas, seeds)`` runs the episodic optimizers' samples, one call per task
+    and iteration for all jobs together. Returns metric rows ``(setting index, repetition,
+    iteration, episodes, mean, max, mean std)`` in the order they were produced.
+    """
+    rows = []
+    for _ in range(n_iterations):
+        active = [j for j in jobs if not j.done]
+        if not active:
+            break
+        batches: dict[int, list] = {}
+        for job in active:
+            s = settings[job.setting_index]
+            task = task_for(s)
+            if job.step_based:  # explores inside the episodes it runs
+                _finish_iteration(job, s, lambda: _step_iteration(job, task), rows, on_divergence)
+                continue
+            thetas = job.optimizer.ask(job.rng)
+            seeds = sample_seeds(s.seed, job.repetition, job.iteration, thetas.shape[0])
+            batches.setdefault(id(task), [task, []])[1].append((job, thetas, seeds))
+        for task, items in batches.values():
+            returns = evaluate(task, np.concatenate([t for _, t, _ in items]), np.concatenate([z for _, _, z in items]))
+            start = 0
+            for job, thetas, _ in items:
+                mine = returns[start : start + thetas.shape[0]]
+                start += thetas.shape[0]
+
+                def tell(job=job, thetas=thetas, mine=mine):
+                    job.optimizer.tell(thetas, mine)
+                    return mine
+
+                _finish_iteration(job, settings[job.setting_index], tell, rows, on_divergence)
+    return rows
+
+
+def _step_iteration(job: Job, task) -> np.ndarray:
+    """One StepLearner iteration: ask a policy, run its episodes, tell them; their returns ``(N,)``."""
+    policy = job.optimizer.ask(job.rng)
+    episodes = task.run(policy, policy.n_episodes, job.rng)
+    job.optimizer.tell(episodes)
+    return np.asarray(episodes.returns, dtype=float)
+
+
+def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_divergence: str) -> None:
+    it = job.iteration
+    try:
+        returns = update()
+    except NonFiniteError as exc:
+        if on_divergence == "error":
+            raise NonFiniteError(f"setting {setting.key!r}, repetition {job.repetition}, iteration {it}: {exc.problem}",
+                                 "run with on_divergence = 'stop' to record diverged repetitions and go on") from None
+        job.diverged_at, job.done = it, True
+        return
+    job.episodes += int(returns.shape[0])
+    job.iteration += 1
+    with np.errstate(over="ignore", invalid="ignore"):
+        rows.append((job.setting_index, job.repetition, it, job.episodes, float(np.mean(returns)),
+                     float(np.max(returns)), float(np.mean(job.optimizer.std))))
+    mark_done(job, setting)
+
+
+def run_segment(work):
+    """What a worker runs for ``parallel="jobs"``: ``(jobs, rows, seconds, divergence error or None)``."""
+    jobs, settings, n_iterations, on_divergence = work
+    start = time.perf_counter()
+    try:
+        rows, error = advance(jobs, settings, n_iterations, evaluate_seeded, on_divergence), None
+    except NonFiniteError as exc:  # handed back as data: the main process raises it as a local run would
+        rows, error = [], exc
+    return jobs, rows, time.perf_counter() - start, error
+
+
+def expected_iterations(job: Job, setting: Setting) -> int:
+    """Iterations the job will run: its setting's, or fewer when a rollout budget ends it first."""
+    if job.done:
+        return job.iteration if job.diverged_at < 0 else setting.iterations  # a divergence counts as the rest
+    if setting.episodes is None or job.iteration == 0:
+        return setting.iterations
+    per_iteration = job.episodes / job.iteration
+    return min(setting.iterations, job.iteration + math.ceil((setting.episodes - job.episodes) / per_iteration))
+
+
+def progress(jobs, settings) -> tuple[int, int]:
+    """(iterations done, iterations expected) over all jobs, for the one progress bar."""
+    done = sum(settings[j.setting_index].iterations if j.diverged_at >= 0 else j.iteration for j in jobs)
+    return done, sum(expected_iterations(j, settings[j.setting_index]) for j in jobs)
+
+
+def jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds) -> list:
+    """One map over one group of jobs per worker, each advancing about ``segment_seconds``.
+
+    Episodic jobs are dealt in contiguous blocks of (task, setting, repetition), so each
+    worker evaluates its share of a task's jobs as one batch (a vectorised simulator costs
+    about the same for 20 episodes as for 80); step-based jobs, each its own rollout, are
+    dealt round-robin.
+    """
+    n_groups = min(len(active), backend.workers)
+    episodic = sorted((j for j in active if not j.step_based),
+                      key=lambda j: (task_key(settings[j.setting_index]), j.setting_index, j.repetition))
+    step_based = [j for j in active if j.step_based]
+    edges = np.linspace(0, len(episodic), n_groups + 1).round().astype(int)
+    groups = [episodic[edges[g]:edges[g + 1]] + step_based[g::n_groups] for g in range(n_groups)]
+    groups = [g for g in groups if g]
+    work = []
+    for group in groups:
+        costs = [j.seconds_per_iteration for j in group]
+        if any(c is None for c in costs):
+            n = 1
+        else:
+            n = int(np.clip(segment_seconds / max(sum(costs), 1e-9), 1, 100_000))
+        work.append((group, settings, n, on_divergence))
+    rows = []
+    by_key = {(j.setting_index, j.repetition): k for k, j in enumerate(jobs)}
+    for (group, _, n, _), (advanced, group_rows, seconds, error) in zip(work, backend.map(run_segment, work)):
+        if error is not None:
+            raise error
+        per_job = seconds / max(n * len(group), 1)
+        for job in advanced:
+            job.seconds_per_iteration = per_job
+            jobs[by_key[(job.setting_index, job.repetition)]] = job
+        rows.extend(group_rows)
+    return rows

@@ -1,0 +1,128 @@
+"""The checkpoint journal of a run directory: metrics.csv appended per round, then
+``checkpoints/state.json`` (every job's optimizer and RNG state, and the metrics.csv length it
+covers) rewritten atomically; read back for ``resume`` and ``load_run``.
+
+A kill at any point leaves either the previous state (whose ``metrics_bytes`` cuts off any row
+written after it) or the new one; ``state.json`` is never half-written (``atomic_write``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from policysearch.errors import PolicySearchError
+from policysearch.experiments.config import ExperimentConfig
+from policysearch.experiments.jobs import Job, new_job, task_for
+from policysearch.experiments.registry import restore_optimizer
+from policysearch.experiments.rundir import atomic_write
+
+METRIC_COLUMNS = ("setting", "repetition", "iteration", "episodes", "mean_return", "max_return", "mean_std")
+STATE_FILE = "state.json"
+STATE_VERSION = 1
+
+
+def _jsonable(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot store {type(obj).__name__} in a checkpoint")
+
+
+def job_state(job: Job, settings) -> dict:
+    return {"setting": settings[job.setting_index].key, "repetition": job.repetition, "iteration": job.iteration,
+            "episodes": job.episodes, "diverged_at": job.diverged_at, "done": job.done,
+            "optimizer": job.optimizer.state_dict(), "rng": job.rng.bit_generator.state}
+
+
+class Journal:
+    """metrics.csv appended per round, then ``checkpoints/state.json`` naming the bytes it covers."""
+
+    def __init__(self, run_dir: Path, settings, cells: dict) -> None:
+        self.run_dir, self.settings, self.cells = run_dir, settings, cells
+        self.metrics = open(run_dir / "metrics.csv", "a", newline="")
+        self.writer = csv.writer(self.metrics)
+        self._fragments: dict[tuple[int, int], tuple[tuple, str]] = {}
+
+    def commit(self, jobs: list[Job], rows: list, finished: bool = False) -> None:
+        for index, rep, it, *values in rows:
+            self.writer.writerow((self.settings[index].key, rep, it, *values))
+        self.metrics.flush()
+        os.fsync(self.metrics.fileno())
+        parts = []
+        for job in jobs:
+            key, mark = (job.setting_index, job.repetition), (job.iteration, job.done, job.diverged_at)
+            cached = self._fragments.get(key)
+            if cached is None or cached[0] != mark:  # a job that did not move keeps its text
+                cached = (mark, json.dumps(job_state(job, self.settings), default=_jsonable))
+                self._fragments[key] = cached
+            parts.append(cached[1])
+        head = json.dumps({"version": STATE_VERSION, "metrics_bytes": self.metrics.tell(), "finished": finished,
+                           "cells": {"|".join(map(str, k)): v for k, v in self.cells.items()}}, default=_jsonable)
+        atomic_write(self.run_dir / "checkpoints" / STATE_FILE, (head[:-1] + ', "jobs": [' + ",\n".join(parts) + "]}").encode())
+
+    def close(self) -> None:
+        self.metrics.close()
+
+
+def read_state(run_dir: Path) -> dict | None:
+    path = run_dir / "checkpoints" / STATE_FILE
+    if not path.exists():
+        return None
+    fix = f"delete {path} to start the run again from the beginning (metrics.csv is rewritten then)"
+    try:
+        state = json.loads(path.read_text())
+        if state.get("version") != STATE_VERSION or not isinstance(state.get("jobs"), list):
+            raise ValueError(f"unknown checkpoint version {state.get('version')!r}")
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise PolicySearchError(f"checkpoint {path} is corrupted ({exc}); {fix}") from None
+    return state
+
+
+def restore_jobs(state: dict, config: ExperimentConfig, path: Path) -> list[Job]:
+    index = {s.key: i for i, s in enumerate(config.settings)}
+    jobs = []
+    try:
+        for entry in state["jobs"]:
+            i = index[entry["setting"]]
+            s = config.settings[i]
+            rng = np.random.default_rng()
+            rng.bit_generator.state = entry["rng"]
+            opt = restore_optimizer(s.optimizer, entry["optimizer"], task_for(s))
+            jobs.append(Job(i, int(entry["repetition"]), s.optimizer, opt, rng, int(entry["iteration"]),
+                            int(entry["episodes"]), int(entry["diverged_at"]), bool(entry["done"])))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise PolicySearchError(f"checkpoint {path} does not match config.toml ({type(exc).__name__}: {exc}); "
+                                "resume needs the run directory exactly as the run left it") from None
+    return jobs
+
+
+def fresh_start(run_dir: Path, config: ExperimentConfig) -> list[Job]:
+    """A header-only metrics.csv and every job at iteration 0."""
+    atomic_write(run_dir / "metrics.csv", (",".join(METRIC_COLUMNS) + "\r\n").encode())
+    return [new_job(config.settings, i, r) for i, s in enumerate(config.settings) for r in range(s.repetitions)]
+
+
+def cell_key(text: str):
+    label, function, dim = text.rsplit("|", 2)
+    return label, function, int(dim)
+
+
+def sort_metrics(run_dir: Path, settings) -> None:
+    """Rewrite metrics.csv in (setting, repetition, iteration) order: the same bytes on every backend."""
+    order = {s.key: i for i, s in enumerate(settings)}
+    with open(run_dir / "metrics.csv", newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader)
+        rows = sorted(reader, key=lambda r: (order[r[0]], int(r[1]), int(r[2])))
+    out = io.StringIO()
+    writer = csv.writer(out)
+    writer.writerow(header)
+    writer.writerows(rows)
+    atomic_write(run_dir / "metrics.csv", out.getvalue().encode())

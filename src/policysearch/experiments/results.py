@@ -1,0 +1,96 @@
+"""Results read back from a run directory: per-setting arrays of what metrics.csv holds, the
+final search-distribution means from the checkpoint, and ``load_run``."""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from policysearch.errors import PolicySearchError
+from policysearch.experiments.config import ExperimentConfig, Setting, load_config
+from policysearch.experiments.jobs import Job
+from policysearch.experiments.journal import METRIC_COLUMNS, STATE_FILE, read_state, restore_jobs
+
+
+@dataclass
+class SettingResult:
+    """Per-iteration metrics of one setting; arrays are ``(R, I)``, NaN after a divergence."""
+
+    setting: Setting
+    episodes: np.ndarray  # cumulative rollouts after each iteration
+    mean_return: np.ndarray  # average return of the iteration's rollouts
+    max_return: np.ndarray  # best return of the iteration's rollouts
+    mean_std: np.ndarray  # mean exploration std after the iteration's update
+    diverged_at: np.ndarray  # (R,) iteration index of divergence, -1 if none
+    final_means: list = field(default_factory=list)  # (R,) final search-distribution means
+
+    @property
+    def n_diverged(self) -> int:
+        return int(np.sum(self.diverged_at >= 0))
+
+
+@dataclass
+class RunResult:
+    run_dir: Path
+    config: ExperimentConfig
+    results: dict[str, SettingResult]
+    figures: list[Path] = field(default_factory=list)
+    function_table: str | None = None  # markdown, when the config asked for one
+
+    @property
+    def summary_path(self) -> Path:
+        return self.run_dir / "summary.md"
+
+
+def read_config(run_dir: Path) -> ExperimentConfig:
+    if not (run_dir / "config.toml").is_file():
+        raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory: it has no config.toml "
+                                "(give a directory that policysearch run or reproduce wrote)")
+    try:
+        return load_config(run_dir / "config.toml")
+    except PolicySearchError as exc:
+        raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory: {exc}") from None
+
+
+def result_from_disk(run_dir: Path, config: ExperimentConfig, jobs: list[Job] | None,
+                      committed_bytes: int | None = None) -> RunResult:
+    """Results from metrics.csv, read up to ``committed_bytes`` (what the checkpoint covers: rows a
+    kill left past it, perhaps half-written, are not results)."""
+    try:
+        with open(run_dir / "metrics.csv", "rb") as fh:
+            text = fh.read(committed_bytes if committed_bytes is not None else -1).decode()
+        rows = list(csv.DictReader(io.StringIO(text, newline="")))
+    except OSError as exc:
+        raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory (metrics.csv): {exc}") from None
+    results = {}
+    for index, setting in enumerate(config.settings):
+        mine = [r for r in rows if r["setting"] == setting.key]
+        iters = max((int(r["iteration"]) for r in mine), default=-1) + 1
+        arrays = {c: np.full((setting.repetitions, max(iters, 1)), np.nan) for c in METRIC_COLUMNS[3:]}
+        for r in mine:
+            for column, values in arrays.items():
+                values[int(r["repetition"]), int(r["iteration"])] = float(r[column])
+        diverged_at, finals = np.full(setting.repetitions, -1), []
+        for job in sorted((j for j in jobs or [] if j.setting_index == index), key=lambda j: j.repetition):
+            diverged_at[job.repetition] = job.diverged_at
+            finals.append(np.asarray(job.optimizer.mean, dtype=float).copy())
+        results[setting.key] = SettingResult(
+            setting, arrays["episodes"], arrays["mean_return"], arrays["max_return"], arrays["mean_std"], diverged_at, finals
+        )
+    table = (run_dir / "function_table.md").read_text() if (run_dir / "function_table.md").exists() else None
+    return RunResult(run_dir, config, results, function_table=table)
+
+
+def load_run(run_dir: str | Path) -> RunResult:
+    """Rebuild a run's results from its directory (config.toml, metrics.csv, checkpoints/state.json)."""
+    run_dir = Path(run_dir)
+    config = read_config(run_dir)
+    state = read_state(run_dir)
+    if state is None:
+        return result_from_disk(run_dir, config, None)
+    jobs = restore_jobs(state, config, run_dir / "checkpoints" / STATE_FILE)
+    return result_from_disk(run_dir, config, jobs, int(state["metrics_bytes"]))

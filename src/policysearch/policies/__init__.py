@@ -1,0 +1,14 @@
+"""Controllers (deterministic, flat parameters) and the explorers that make them stochastic
+policies with log-likelihood scores. They know nothing of tasks or learning."""
+
+from policysearch.policies.controllers import LinearController, MLPController
+from policysearch.policies.explorers import (
+    EXPLORERS,
+    GaussianActionNoise,
+    HeldActionNoise,
+    StateDependentExploration,
+)
+from policysearch.policies.stochastic import StochasticPolicy, episode_scores
+
+__all__ = ["EXPLORERS", "GaussianActionNoise", "HeldActionNoise", "LinearController", "MLPController",
+           "StateDependentExploration", "StochasticPolicy", "episode_scores"]
