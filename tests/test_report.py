@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from policysearch.experiments import ExperimentConfig, RunResult, Setting, SettingResult
+from policysearch.experiments import figures as figures_module
 from policysearch.experiments import report
 from policysearch.experiments.config import Figure
 
@@ -69,7 +70,7 @@ def drawn(monkeypatch):
         figures.append(fig)
         return []
 
-    monkeypatch.setattr(report, "_save", keep)
+    monkeypatch.setattr(figures_module, "_save", keep)
     yield figures
     for fig in figures:
         pyplot().close(fig)
@@ -77,7 +78,7 @@ def drawn(monkeypatch):
 
 def axes_of(run, figure: Figure):
     fig, ax = pyplot().subplots(layout="constrained")
-    report.draw_curves(ax, run, figure)
+    figures_module.draw_curves(ax, run, figure)
     fig.canvas.draw()
     return ax
 
@@ -219,7 +220,7 @@ def test_default_figure_names_task_optimizer_and_options(tmp_path):
     values = -np.linspace(2e5, 1e3, 5)[None, :].repeat(2, 0)
     res = result(values, key="run", optimizer_options={"learning_rate": 0.4, "baseline": "mean"})
     run = make_run(tmp_path, res)
-    figure = report.default_figure(run.config)
+    figure = figures_module.default_figure(run.config)
     assert figure.title == "ball-throw: policy-gradient (learning rate 0.4, baseline mean, std 5)"
     assert figure.settings == ("run",)
     ax = axes_of(run, figure)
@@ -232,7 +233,7 @@ def test_learned_throw_legend_names_the_arm_poses(tmp_path):
     res = result(-np.linspace(2e5, 1e3, 5)[None, :].repeat(2, 0))
     res.final_means = [np.zeros(make_task("ball-throw", {}).dim)] * 2
     fig, ax = pyplot().subplots()
-    report._draw_best_throw(ax, make_run(tmp_path, res))
+    figures_module.draw_best_solution(ax, make_run(tmp_path, res))
     texts = [t.get_text() for t in ax.get_legend().get_texts()]
     assert texts[0] == "arm every 10 steps" and "target" in texts
     pyplot().close(fig)
@@ -240,7 +241,8 @@ def test_learned_throw_legend_names_the_arm_poses(tmp_path):
 
 # ---- the module and write_report -----------------------------------------------------------------
 def test_importing_the_report_module_does_not_import_matplotlib():
-    code = "import sys, policysearch.experiments.report; print('matplotlib' in sys.modules, 'scipy.stats' in sys.modules)"
+    code = ("import sys, policysearch.experiments.report, policysearch.experiments.figures; "
+            "print('matplotlib' in sys.modules, 'scipy.stats' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "False"]
 

@@ -10,8 +10,6 @@ from policysearch.errors import NonFiniteError
 from policysearch.experiments.registry import FUNCTION_NAMES, TASKS, make_optimizer
 from policysearch.experiments.seeding import search_rng
 
-# Start points and initial std per function (spec algorithms.md §3.3, §4.5, §5).
-STARTS = {"sphere": (1.0, 1.0), "ellipsoid": (1.0, 1.0), "rosenbrock": (0.0, 0.5), "rastrigin": (3.0, 2.0)}
 
 
 @dataclass(frozen=True)
@@ -21,7 +19,7 @@ class FunctionTable:
     algorithms: dict  # label -> {"optimizer": name, "options": {...}}
     functions: tuple[str, ...] = ("sphere", "ellipsoid", "rosenbrock", "rastrigin")
     dims: tuple[int, ...] = (2, 10, 30)
-    target: float = 1e-10  # f of the best sample of an iteration (spec §4.5)
+    target: float = 1e-10  # f of the best sample of an iteration, as the NES benchmarks ([GSYS10], [SGS11])
     budget_per_dim: int = 2000  # evaluations allowed per run: budget_per_dim * d
     seeds: int = 10
     seed: int = 0
@@ -40,7 +38,7 @@ class FunctionTable:
 def evaluations_to_target(optimizer: str, options: dict, function: str, dim: int, target: float, budget: int, rng) -> float:
     """Evaluations until the best sample of an iteration has ``f < target``; inf if not within ``budget``."""
     task = TASKS[function](dim)
-    x0, sigma0 = STARTS[function]
+    x0, sigma0 = task.default_start
     opt = make_optimizer(optimizer, options, dim, x0, sigma0)
     used = 0
     while used < budget:
@@ -62,7 +60,7 @@ def table_cells(table: FunctionTable) -> list[tuple[str, str, int]]:
         (label, function, dim)
         for function in table.functions
         for dim in table.dims
-        if not (function == "rosenbrock" and dim < 2)
+        if dim >= TASKS[function].min_dim  # the task says where it is defined
         for label in table.algorithms
     ]
 
@@ -90,7 +88,8 @@ def function_table_markdown(table: FunctionTable, rows: list[dict]) -> str:
     lines = [
         f"Evaluations until the best sample of an iteration has f < {table.target:g}; median [min-max] over the "
         f"successful runs of {table.seeds} seeds, and successes/seeds. Budget {table.budget_per_dim} x d evaluations. "
-        "Starts: " + ", ".join(f"{name} x0 = {x0:g}, sigma0 = {s0:g}" for name, (x0, s0) in STARTS.items() if name in table.functions) + ".",
+        "Starts: " + ", ".join(f"{name} x0 = {TASKS[name].default_start[0]:g}, sigma0 = {TASKS[name].default_start[1]:g}"
+                               for name in table.functions) + ".",
         "",
     ]
     labels = list(table.algorithms)

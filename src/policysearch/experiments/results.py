@@ -94,3 +94,45 @@ def load_run(run_dir: str | Path) -> RunResult:
         return result_from_disk(run_dir, config, None)
     jobs = restore_jobs(state, config, run_dir / "checkpoints" / STATE_FILE)
     return result_from_disk(run_dir, config, jobs, int(state["metrics_bytes"]))
+
+
+# ---- per-repetition views (the figures and summary.md read results through these) --------------
+def iterations_recorded(res) -> np.ndarray:
+    """Iterations each repetition finished: its metrics rows (the arrays are NaN after them)."""
+    return np.sum(~np.isnan(res.episodes), axis=1)
+
+
+def last_value(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    rows = np.arange(values.shape[0])
+    return np.where(counts > 0, values[rows, np.maximum(counts - 1, 0)], np.nan)
+
+
+def final_returns(res) -> np.ndarray:
+    """Each repetition's average return at the last iteration it finished; NaN if it diverged
+    (its last rows are the run-up to the divergence, not a result) or finished none."""
+    final = last_value(res.mean_return, iterations_recorded(res))
+    return np.where(res.diverged_at >= 0, np.nan, final)
+
+
+def final_or_worst(res) -> np.ndarray:
+    """Final returns with diverged (NaN) repetitions set to -inf: worse than any finite return."""
+    final = final_returns(res)
+    return np.where(np.isfinite(final), final, -np.inf)
+
+
+def finished_repetitions(res) -> np.ndarray:
+    """Per repetition: did it reach its setting's iterations or rollout budget (or diverge)?"""
+    s, counts = res.setting, iterations_recorded(res)
+    done = counts >= s.iterations
+    if s.episodes is not None:
+        done |= last_value(res.episodes, counts) >= s.episodes
+    return done | (res.diverged_at >= 0)
+
+
+def returns_with_divergence(res) -> np.ndarray:
+    """Average returns with -inf from each repetition's divergence on: it counts as the worst, not as gone."""
+    values = res.mean_return.copy()
+    for rep, at in enumerate(res.diverged_at):
+        if at >= 0:
+            values[rep, min(int(at), values.shape[1]):] = -np.inf
+    return values

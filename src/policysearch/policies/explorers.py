@@ -57,7 +57,7 @@ def _weights(alive, weights) -> np.ndarray:
 
 
 class GaussianActionNoise:
-    """``a_t = f(s_t) + sigma * z_t``, ``z_t ~ N(0, I)`` i.i.d. per step (§10.1).
+    """``a_t = f(s_t) + sigma * z_t``, ``z_t ~ N(0, I)`` i.i.d. per step ([RS10] eq. 2).
 
     Args:
         n_actions: action dimension ``A``.
@@ -125,10 +125,10 @@ class GaussianActionNoise:
 
 
 class HeldActionNoise(GaussianActionNoise):
-    """Gaussian action noise redrawn with probability ``p`` per step, else held ([RS10] Fig. 6, §10.3).
+    """Gaussian action noise redrawn with probability ``p`` per step, else held ([RS10] Fig. 6).
 
-    With ``score_only_at_resampling=False`` (the spec's default, what PyBrain's REINFORCE with a
-    noise-holding explorer computes) every step contributes the §10.1 score of its held noise;
+    With ``score_only_at_resampling=False`` (the default: what PyBrain's REINFORCE with a
+    noise-holding explorer computes) every step contributes the Gaussian score ([RS10] eq. 7-9) of its held noise;
     with ``True`` only the steps that drew fresh noise do. ``p = 1`` is ``GaussianActionNoise``
     draw for draw.
     """
@@ -175,7 +175,7 @@ class HeldActionNoise(GaussianActionNoise):
 
 
 class StateDependentExploration(GaussianActionNoise):
-    """SDE: ``a = f(s) + Theta_hat s`` with ``Theta_hat_ji ~ N(0, sigma_hat_ji^2)`` per episode (§10.2).
+    """SDE: ``a = f(s) + Theta_hat s`` with ``Theta_hat_ji ~ N(0, sigma_hat_ji^2)`` per episode ([RFS08]; [RS10] eq. 24).
 
     Args:
         n_inputs: state (observation) dimension ``O``; add a constant input for a bias term.

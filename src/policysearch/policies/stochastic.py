@@ -31,7 +31,7 @@ class StochasticPolicy:
 def episode_scores(controller, params, explorer, episodes, weights=None, include_exploration=True) -> np.ndarray:
     """Episode-summed scores ``sum_t w_t grad log pi(a_t | s_t)``, ``(N, P [+ n_expl])``.
 
-    ``grad_theta log pi_t = J_f(s_t)^T d log pi_t / d f_t`` (§10.1), ``J_f`` from ``controller.jacobian``.
+    ``grad_theta log pi_t = J_f(s_t)^T d log pi_t / d f_t`` ([RS10] eq. 7-9, chain rule), ``J_f`` from ``controller.jacobian``.
     """
     obs, actions, _, alive = check_episodes(episodes)
     params = np.asarray(params, dtype=float)

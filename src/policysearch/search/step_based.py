@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numbers
 from dataclasses import asdict, dataclass, replace
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -29,6 +30,25 @@ from policysearch.policies.explorers import EXPLORERS
 from policysearch.policies.stochastic import StochasticPolicy, episode_scores
 from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, handle_nonfinite
 from policysearch.tasks.base import check_episodes
+
+@runtime_checkable
+class StepLearner(Protocol):
+    """Ask a policy, tell its episodes: the step-based counterpart of ``search.base.Optimizer``."""
+
+    n_episodes: int
+
+    def ask(self, rng: np.random.Generator) -> StochasticPolicy:
+        """The explorative policy for the next ``n_episodes`` episodes."""
+        ...
+
+    def tell(self, episodes) -> None:
+        """Update from the ``Episodes`` that policy produced."""
+        ...
+
+    def state_dict(self) -> dict:
+        """Everything needed to resume bit-for-bit."""
+        ...
+
 
 BASELINES = ("none", "mean", "optimal")
 NORMALIZATIONS = ("none", "gradient-norm", "standardize-returns")
@@ -55,13 +75,13 @@ class StepREINFORCEConfig:
 
     learning_rate: float = 0.1  # PyBrain GradientDescent.alpha, used unchanged by cart_reinf.py
     n_episodes: int = 50  # cart_reinf.py / cart_enac.py: batch = 50 episodes per update
-    baseline: str = "optimal"  # PyBrain Reinforce: per-component variance-optimal (§2.1); "mean" is steadier with SDE
+    baseline: str = "optimal"  # PyBrain Reinforce: per-component variance-optimal ([PS08] §4); "mean" is steadier with SDE
     learn_exploration: bool = False  # [RS10] §2.2: a learned sigma collapses; PyBrain learns it
     exploration_learning_rate: float | None = None  # None: same as learning_rate
-    exploration_std_min: float = 1e-6  # §2.3: clamp sigma >= sigma_min after each update
+    exploration_std_min: float = 1e-6  # clamp sigma >= sigma_min after each update (additive steps can cross 0)
     max_exploration_change: float | None = None  # cap on |delta log sigma| per iteration; None = no cap
-    gamma: float = 1.0  # cart-pole returns are undiscounted sums (benchmarks.md §1.2)
-    normalize: str = "none"  # off so that learning_rate means what it says (§2.2)
+    gamma: float = 1.0  # cart-pole returns are undiscounted sums (PyBrain balancetask.py)
+    normalize: str = "none"  # off so that learning_rate means what it says ([HW] uses raw returns)
     nonfinite: str = "raise"  # or "penalty": NaN/inf returns replaced (see search.base)
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
 
@@ -72,15 +92,15 @@ class StepREINFORCEConfig:
 
 @dataclass(frozen=True)
 class StepENACConfig:
-    """Hyperparameters of ``StepENAC``; defaults are PyBrain's ``cart_enac.py`` (spec §2.4)."""
+    """Hyperparameters of ``StepENAC``; defaults are PyBrain's ``cart_enac.py``."""
 
-    learning_rate: float = 0.1  # PyBrain GradientDescent.alpha (spec §2.4, verified)
-    n_episodes: int = 50  # cart_enac.py: batch = 50 (spec §2.4, verified)
+    learning_rate: float = 0.1  # PyBrain GradientDescent.alpha (checked in its code)
+    n_episodes: int = 50  # cart_enac.py: batch = 50 (checked in its code)
     learn_exploration: bool = False  # as StepREINFORCEConfig
     exploration_learning_rate: float | None = None
     exploration_std_min: float = 1e-6
     max_exploration_change: float | None = None
-    gamma: float = 1.0  # §2.4: psi uses gamma^t; the cart-pole return is undiscounted
+    gamma: float = 1.0  # [PS08] eNAC: psi uses gamma^t; the cart-pole return is undiscounted
     normalize: str = "none"
     nonfinite: str = "raise"
     penalty: float | None = None
@@ -197,11 +217,11 @@ class _StepLearner:
 
 
 class StepREINFORCE(_StepLearner):
-    """Episodic REINFORCE (Williams 1992) with action-space exploration (§10.1, baselines §2.1).
+    """Episodic REINFORCE ([Wil92]) with action-space exploration ([RS10] eq. 7-9; baselines [PS08]).
 
     ``g = (1/N) sum_n psi_n (R_n - b)`` with ``psi_n = sum_t grad log pi(a_t^n | s_t^n)`` and
     ``R_n = sum_t gamma^t r_t^n``; ``theta <- theta + alpha g``. Unlike PyBrain's ``Reinforce`` the
-    sign is the ascent direction (§2.1 caveat) and the score includes ``1/sigma^2`` (§10.1).
+    sign is the ascent direction (PyBrain's sign is the descent one) and the score includes ``1/sigma^2`` ([RS10] eq. 8).
 
     Args:
         controller: ``controller(params (P,), obs (M, O)) -> (M, A)``, ``.jacobian -> (M, A, P)``, ``.n_params``.
@@ -218,7 +238,7 @@ class StepREINFORCE(_StepLearner):
             baseline = 0.0
         elif self.config.baseline == "mean":
             baseline = float(np.mean(returns))
-        else:  # b_k = sum_i psi_ik^2 R_i / sum_i psi_ik^2 (Peters & Schaal 2008, §2.1); mean where psi_k = 0
+        else:  # b_k = sum_i psi_ik^2 R_i / sum_i psi_ik^2 ([PS08]); mean where psi_k = 0
             weight = scores**2
             total = weight.sum(axis=0)
             baseline = np.divide(weight.T @ returns, total, out=np.full(total.shape, np.mean(returns)), where=total > 0)
@@ -227,7 +247,7 @@ class StepREINFORCE(_StepLearner):
 
 
 class StepENAC(_StepLearner):
-    """Episodic natural actor-critic (Peters & Schaal 2008; spec §2.4).
+    """Episodic natural actor-critic ([PS08], episodic natural actor-critic).
 
     Solves ``R ~ Psi [w; J]`` by least squares with rows ``psi_n = [sum_t gamma^t grad log pi_t, 1]``
     and targets ``R_n = sum_t gamma^t r_t``; ``w`` is the natural gradient, ``J`` (``self.baseline``)
@@ -253,6 +273,6 @@ class StepENAC(_StepLearner):
         if len(returns) <= scores.shape[1] + 1:
             raise ValueError(self._too_few(len(returns)))
         psi = np.hstack([scores, np.ones((len(returns), 1))])
-        coef = np.linalg.lstsq(psi, returns, rcond=None)[0]  # [w; J] = pinv(Psi) R (§2.4)
+        coef = np.linalg.lstsq(psi, returns, rcond=None)[0]  # [w; J] = pinv(Psi) R ([PS08])
         self.baseline = float(coef[-1])
         return coef[:-1]

@@ -172,6 +172,26 @@ class BallThrow:
             ball_final = self._ball_in_flight(pos, vel, [flight_steps])[:, 0]
             return self._return(torque_sq, ball_final)
 
+    def draw_solution(self, ax, theta, title: str = "learned throw") -> None:
+        """Draw the throw of ``theta (dim,)`` on matplotlib axes ``ax``: arm poses every 10 steps,
+        hand and ball paths, release point and target (the run report's learned-solution panel)."""
+        traj = self.rollout(theta)
+        q = traj.actual[0][:, 0::2]
+        elbow = np.stack([np.sin(q[:, 0]), np.cos(q[:, 0])], axis=-1) * self.link_lengths[0]
+        for t in range(0, self.release_step + 2, 10):
+            ax.plot([0, elbow[t, 0], traj.hand[0, t, 0]], [0, elbow[t, 1], traj.hand[0, t, 1]], color="0.6", lw=1,
+                    label="arm every 10 steps" if t == 0 else None)
+        ax.plot(traj.hand[0, :, 0], traj.hand[0, :, 1], color="C0", lw=1, label="hand")
+        ax.plot(traj.ball[0, :, 0], traj.ball[0, :, 1], "--", color="C1", lw=1.5, label="ball")
+        ax.plot(*traj.ball[0, self.release_step + 1], "o", color="C1", ms=4, label="release")
+        ax.plot(*self.goal, "*", color="C3", ms=12, label="target")
+        ax.set_aspect("equal")
+        ax.set_title(f"{title}, return {traj.returns[0]:.3g}", fontsize=9)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)  # beside, not on, the arm
+
     def _build_affine_response(self) -> None:
         basis = np.vstack([np.zeros(self.dim), np.eye(self.dim)])
         _, actual, torque = self._simulate_joints(basis)

@@ -1,4 +1,5 @@
-"""Cart-pole balancing with a continuous force ([RS10]'s "extended pole balancing", spec benchmarks.md §1).
+"""Cart-pole balancing with a continuous force ([RS10] §4.1.1, "extended pole balancing";
+[RPS07]), as PyBrain implements it (``cartpole.py``, ``balancetask.py``).
 
 State ``x = (theta, theta_dot, s, s_dot)`` (pole angle, 0 = upright; its rate; cart position; cart
 velocity). The controller sees ``o = (theta/3, theta_dot/pi, s/pi, s_dot/pi)`` and outputs ``a``;
@@ -18,7 +19,7 @@ reproduces the PyBrain code that produced [RS10]'s 2010 curves, in which
 2. ``4 / 3 * l`` was Python 2 integer division, i.e. ``1 * l``;
 3. the s_ddot equation has ``s_dot^2 sin(theta)`` instead of ``theta_dot^2 sin(theta)``.
 
-Items 1-2 are the spec's §1.1 caveats; item 3 is in the same PyBrain ``_derivs`` (read in
+Items 1-2 are known errors of that code ([BSA83] has the correct equations); item 3 is in the same PyBrain ``_derivs`` (read in
 ``pybrain/rl/environments/cartpole/cartpole.py``) and is fixed by the same later commit, so the
 flag reproduces it too. Use the flag only for side-by-side checks against the 2010 results.
 
@@ -38,28 +39,28 @@ from policysearch.policies.controllers import LinearController
 from policysearch.tasks.base import Episodes, check_seeds
 
 STATE_DIM = 4
-_OBS_SCALE = np.array([3.0, np.pi, np.pi, np.pi])  # PyBrain sensor limits, applied in sensor order (§1.1)
+_OBS_SCALE = np.array([3.0, np.pi, np.pi, np.pi])  # PyBrain sensor limits, applied in sensor order (PyBrain ``cartpole.py``)
 
 
 @dataclass(frozen=True)
 class CartPoleConfig:
-    """Constants of spec §1.1-1.2 (verified against PyBrain's ``CartPoleEnvironment``/``BalanceTask``)."""
+    """Constants of [RS10] §4.1.1 as PyBrain's ``CartPoleEnvironment``/``BalanceTask`` set them (checked in its code)."""
 
-    gravity: float = 9.81  # §1.1 g, m/s^2
-    pole_half_length: float = 0.5  # §1.1 l, m
-    pole_mass: float = 0.1  # §1.1 m_p, kg
-    cart_mass: float = 1.0  # §1.1 m_c, kg
-    dt: float = 0.02  # §1.1 control period and RK4 step, s (50 Hz)
-    force_scale: float = 50.0  # §1.1 F = 50 a (actor limits (-50, 50) map a in [-1, 1])
-    force_limit: float = 50.0  # §1.1 F clipped to [-50, 50] N
-    n_steps: int = 200  # §1.2 BalanceTask(env, 200) in all example scripts
-    angle_limit: float = 0.7  # §1.2 failure when |theta| > 0.7 rad
-    position_limit: float = 2.4  # §1.2 failure when |s| > 2.4 m
-    centre_angle: float = 0.05  # §1.2 reward 0 when |theta| < 0.05 ...
-    centre_position: float = 0.05  # §1.2 ... and |s| < 0.05
-    init_angle: float = 0.2  # §1.2 theta_0 ~ U(-0.2, 0.2) rad
-    init_position: float = 0.5  # §1.2 s_0 ~ U(-0.5, 0.5) m
-    pybrain2010_compat: bool = False  # §1.1 caveats: see the module docstring
+    gravity: float = 9.81  # PyBrain cartpole.py: g, m/s^2
+    pole_half_length: float = 0.5  # PyBrain cartpole.py: l, m
+    pole_mass: float = 0.1  # PyBrain cartpole.py: m_p, kg
+    cart_mass: float = 1.0  # PyBrain cartpole.py: m_c, kg
+    dt: float = 0.02  # PyBrain cartpole.py: control period and RK4 step, s (50 Hz)
+    force_scale: float = 50.0  # PyBrain cartpole.py: F = 50 a (actor limits (-50, 50) map a in [-1, 1])
+    force_limit: float = 50.0  # PyBrain cartpole.py: F clipped to [-50, 50] N
+    n_steps: int = 200  # PyBrain balancetask.py: BalanceTask(env, 200) in all example scripts
+    angle_limit: float = 0.7  # PyBrain balancetask.py: failure when |theta| > 0.7 rad
+    position_limit: float = 2.4  # PyBrain balancetask.py: failure when |s| > 2.4 m
+    centre_angle: float = 0.05  # PyBrain balancetask.py: reward 0 when |theta| < 0.05 ...
+    centre_position: float = 0.05  # PyBrain balancetask.py: ... and |s| < 0.05
+    init_angle: float = 0.2  # PyBrain balancetask.py: theta_0 ~ U(-0.2, 0.2) rad
+    init_position: float = 0.5  # PyBrain balancetask.py: s_0 ~ U(-0.5, 0.5) m
+    pybrain2010_compat: bool = False  # PyBrain's 2010 errors: see the module docstring
 
     def __post_init__(self) -> None:
         for name in ("pole_half_length", "pole_mass", "cart_mass", "dt", "force_scale", "force_limit",
@@ -76,7 +77,7 @@ class CartPoleConfig:
 
 # ---- dynamics ------------------------------------------------------------------------------
 def cartpole_derivatives(state: np.ndarray, force: np.ndarray, cfg: CartPoleConfig = CartPoleConfig()) -> np.ndarray:
-    """``dx/dt`` ``(N, 4)`` for states ``(N, 4)`` and forces ``(N,)`` (N), spec §1.1."""
+    """``dx/dt`` ``(N, 4)`` for states ``(N, 4)`` and forces ``(N,)`` (N), [BSA83]."""
     theta, theta_dot, s_dot = state[:, 0], state[:, 1], state[:, 3]
     g, l, mp, mc = cfg.gravity, cfg.pole_half_length, cfg.pole_mass, cfg.cart_mass
     sin, cos = np.sin(theta), np.cos(theta)
@@ -105,12 +106,12 @@ def rk4_step(state: np.ndarray, force: np.ndarray, cfg: CartPoleConfig = CartPol
 
 
 def observe(state: np.ndarray) -> np.ndarray:
-    """Controller input ``(N, 4)``: ``(theta/3, theta_dot/pi, s/pi, s_dot/pi)``, not clipped (§1.1)."""
+    """Controller input ``(N, 4)``: ``(theta/3, theta_dot/pi, s/pi, s_dot/pi)``, not clipped (PyBrain ``cartpole.py``)."""
     return state / _OBS_SCALE
 
 
 def initial_states(rng: np.random.Generator, n: int, cfg: CartPoleConfig = CartPoleConfig()) -> np.ndarray:
-    """``(n, 4)``: ``theta ~ U(-0.2, 0.2)``, ``s ~ U(-0.5, 0.5)``, velocities 0 (§1.2).
+    """``(n, 4)``: ``theta ~ U(-0.2, 0.2)``, ``s ~ U(-0.5, 0.5)``, velocities 0 (PyBrain ``balancetask.py``).
 
     Draw order: one ``rng.uniform(size=(n, 2))`` call whose columns are ``[theta, s]``.
     """
@@ -126,7 +127,7 @@ def step_reward(state: np.ndarray, steps_taken: int, cfg: CartPoleConfig = CartP
     """Reward after a step that reached ``state (N, 4)``; ``steps_taken`` counts it (1 after the first).
 
     Returns ``(rewards (N,), failed (N,) bool)``: 0 in the centre box, ``-2 (n_steps - steps_taken)``
-    on failure, else -1 (§1.2, in PyBrain's order: the centre test comes first).
+    on failure, else -1 (PyBrain ``balancetask.py``, in its order: the centre test comes first).
     """
     abs_theta, abs_s = np.abs(state[:, 0]), np.abs(state[:, 2])
     failed = (abs_theta > cfg.angle_limit) | (abs_s > cfg.position_limit)
@@ -164,7 +165,7 @@ def lqr_weights(cfg: CartPoleConfig = CartPoleConfig(), state_cost=(10.0, 1.0, 1
     Continuous-time LQR on ``upright_linearisation(cfg)`` with cost
     ``x^T diag(state_cost) x + force_cost F^2``; ``F = -K x`` becomes ``a = F / force_scale``
     with ``x = diag(3, pi, pi, pi) o``, i.e. ``w = -K diag(3, pi, pi, pi) / force_scale``.
-    With the defaults every initial state of §1.2 is balanced for 200 steps without saturating
+    With the defaults every initial state ``initial_states`` draws is balanced for 200 steps without saturating
     the force (peak about 23 N).
     """
     from scipy.linalg import solve_continuous_are
@@ -249,7 +250,7 @@ class CartPoleBalance:
     """EpisodicTask for parameter-exploring optimizers: ``evaluate(thetas (N, dim)) -> returns (N,)``.
 
     One episode per row from initial states drawn from ``rng``; the controller (default
-    ``LinearController(4, 1, bias=False)``, ``a = w^T o``, spec §1.2) takes its parameters
+    ``LinearController(4, 1, bias=False)``, ``a = w^T o``) takes its parameters
     from the row. ``config`` fields can be overridden by keyword.
     """
 

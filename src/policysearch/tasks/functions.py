@@ -16,10 +16,14 @@ class TestFunction:
     __test__ = False  # not a pytest test class
     name = "function"
     deterministic = True  # no simulation randomness: backends need no per-sample seeds
+    min_dim = 1  # the smallest dimension the function is defined for
+    # (x0, sigma0): the start point (every coordinate) and initial std of the benchmark literature's
+    # runs on it ([SOG10], [GSYS10], [Han16]); the function table starts every optimizer there
+    default_start = (1.0, 1.0)
 
     def __init__(self, dim: int = 10) -> None:
-        if not isinstance(dim, (int, np.integer)) or dim < 1:
-            raise ValueError(f"dim must be a positive integer, got {dim!r}")
+        if not isinstance(dim, (int, np.integer)) or dim < self.min_dim:
+            raise ValueError(f"{type(self).__name__} needs dim to be an integer >= {self.min_dim}, got {dim!r}")
         self.dim = int(dim)
 
     @property
@@ -63,11 +67,8 @@ class Rosenbrock(TestFunction):
     """``f(x) = sum 100 (x_{i+1} - x_i^2)^2 + (1 - x_i)^2``, optimum at all ones (d >= 2)."""
 
     name = "rosenbrock"
-
-    def __init__(self, dim: int = 10) -> None:
-        super().__init__(dim)
-        if self.dim < 2:
-            raise ValueError("Rosenbrock needs dim >= 2")
+    min_dim = 2
+    default_start = (0.0, 0.5)
 
     @property
     def optimum(self) -> np.ndarray:
@@ -81,6 +82,7 @@ class Rastrigin(TestFunction):
     """``f(x) = 10 d + sum x_i^2 - 10 cos(2 pi x_i)``: highly multimodal."""
 
     name = "rastrigin"
+    default_start = (3.0, 2.0)
 
     def cost(self, x):
         return 10.0 * self.dim + np.sum(x**2 - 10.0 * np.cos(2.0 * np.pi * x), axis=1)
