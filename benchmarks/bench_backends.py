@@ -34,8 +34,9 @@ import numpy as np
 from policysearch.experiments.backends import LocalBackend, ProcessBackend, RayBackend, plan_chunks
 from policysearch.experiments.seeding import sample_seeds
 from policysearch.tasks.ball_throw import BallThrow
-from policysearch.primitives.controllers import LinearController
-from policysearch.tasks.cartpole import CartPoleBalance, GymEpisodicTask, lqr_weights
+from policysearch.policies.controllers import LinearController
+from policysearch.tasks.cartpole import CartPoleBalance, lqr_weights
+from policysearch.tasks.gym_adapter import GymEpisodicTask
 from _common import best_time, cpu_model  # noqa: E402  (run as a script from the repo root)
 
 

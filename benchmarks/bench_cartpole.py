@@ -32,8 +32,9 @@ import time
 import gymnasium
 import numpy as np
 
-from policysearch.primitives.controllers import LinearController
-from policysearch.tasks.cartpole import ENV_ID, CartPoleBalance, CartPoleBalanceEnv, lqr_weights
+from policysearch.policies.controllers import LinearController
+from policysearch.tasks.cartpole import CartPoleBalance, lqr_weights
+from policysearch.tasks.cartpole_env import ENV_ID, CartPoleBalanceEnv
 from _common import best_time, cpu_model  # noqa: E402  (run as a script from the repo root)
 
 

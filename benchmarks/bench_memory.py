@@ -53,13 +53,13 @@ def main() -> None:
             time.sleep(0.05)
 
     report_started = []
-    sort_metrics = runner._sort_metrics
+    sort_metrics = runner.sort_metrics
 
     def timed_sort(*args):  # marks where the loop ends: sorting metrics.csv, results, figures follow
         report_started.append(time.perf_counter())
         sort_metrics(*args)
 
-    runner._sort_metrics = timed_sort
+    runner.sort_metrics = timed_sort
     before = rss_mib()
     thread = threading.Thread(target=sample, daemon=True)
     with tempfile.TemporaryDirectory() as out:

@@ -27,7 +27,7 @@ import numpy as np
 
 from policysearch.experiments import load_preset, run
 from policysearch.experiments import runner
-from policysearch.experiments.runner import advance, new_job
+from policysearch.experiments.jobs import advance, new_job
 from _common import cpu_model  # noqa: E402  (run as a script from the repo root)
 
 
@@ -52,7 +52,7 @@ def main() -> None:
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores; Python {sys.version.split()[0]}, numpy {np.__version__}")
     print(f"preset {args.preset}, {args.repetitions} repetitions per setting "
           f"({sum(s.repetitions for s in config.settings)} jobs); run times without the report\n")
-    runner.write_report = lambda result: None  # the report is the same work on every backend
+    runner._write_report = lambda result, show_progress: None  # the report is the same work on every backend
     times, metrics = {}, {}
     with tempfile.TemporaryDirectory() as out:
         for name, kwargs in (("local", {}), ("processes x2", {"backend": "processes", "workers": 2})):

@@ -9,15 +9,13 @@ from scipy.special import logsumexp
 import policysearch.search.reps as reps_module
 from policysearch.errors import NonFiniteError
 from policysearch.search.gaussian import weighted_ml
-from policysearch.search.reps import (
-    REPS,
+from policysearch.search.contextual_reps import (
     ContextualREPS,
     ContextualREPSConfig,
-    REPSConfig,
     context_features,
     contextual_reps_weights,
-    reps_weights,
 )
+from policysearch.search.reps import REPS, REPSConfig, reps_weights
 
 
 def sphere(thetas):

@@ -1,11 +1,12 @@
-"""CMA-ES, the (mu/mu_W, lambda) evolution strategy with covariance matrix adaptation (spec §5).
+"""CMA-ES, the (mu/mu_W, lambda) evolution strategy with covariance matrix adaptation ([Han16]).
 
-Written to be read beside N. Hansen, *The CMA Evolution Strategy: A Tutorial*, arXiv:1604.00772:
-the equation numbers are those of its Appendix A (algorithm summary, eq. 38-47) and Table 1
-(default parameters, eq. 48-58). By default the tutorial's Table 1 weights are used, including
-the negative ones of active CMA (eq. 46, 50-53), as pycma does; ``active=False`` keeps only the
-positive weights, ``w_i = 0`` for ``i > mu`` (the variant spec §5 writes out). Returns are maximised: samples are ranked by
-descending return, where the tutorial ranks by ascending f.
+Written to be read beside [Han16], N. Hansen, *The CMA Evolution Strategy: A Tutorial*,
+arXiv:1604.00772: the equation numbers are those of its Appendix A (algorithm summary,
+eq. 38-47) and Table 1 (default parameters, eq. 48-58). By default the tutorial's Table 1
+weights are used, including the negative ones of active CMA (eq. 46, 50-53), as pycma does;
+``active=False`` keeps only the positive weights, ``w_i = 0`` for ``i > mu`` (classic,
+non-active CMA-ES). Returns are maximised: samples are ranked by descending return, where the
+tutorial ranks by ascending f. Measured evaluation counts against pycma: ``docs/optimizers.md``.
 
 Per generation, with ``C = B diag(D^2) B^T``:
 
@@ -24,13 +25,20 @@ sampling and ``C^{-1/2}`` may use a decomposition a few generations old.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from policysearch._validation import check_choice, check_int, check_mean_std, check_positive
+from policysearch._validation import check_int, check_mean_std, check_positive
 from policysearch.errors import NonFiniteError
-from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, check_tell, handle_nonfinite
+from policysearch.search.base import (
+    check_finite_state,
+    check_nonfinite_policy,
+    checked_tell,
+    resolve_config,
+    restore_progress,
+    saved_state,
+)
 
 # Eigenvalues of C below this fraction of the largest are round-off (eigh is accurate to about
 # eps * |C|); they are raised to it so that C stays positive definite.
@@ -59,7 +67,7 @@ class CMAESConfig:
     c_c: float | None = None  # eq. 56: (4 + mu_eff/n) / (n + 4 + 2 mu_eff/n)
     c_1: float | None = None  # eq. 57: 2 / ((n + 1.3)^2 + mu_eff)
     c_mu: float | None = None  # eq. 58: min(1 - c_1, 2 (mu_eff - 2 + 1/mu_eff) / ((n + 2)^2 + mu_eff))
-    active: bool = True  # tutorial Table 1 (and pycma) default: negative weights, eq. 46/53; False: spec §5 positive only
+    active: bool = True  # tutorial Table 1 (and pycma) default: negative weights, eq. 46/53; False: positive only
     eigen_interval: int | None = None  # tutorial: decompose C every max(1, floor(1/(10 n (c_1 + c_mu)))) generations
     nonfinite: str = "raise"  # or "penalty": NaN/inf returns replaced (see search.base)
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
@@ -80,7 +88,7 @@ class CMAESConfig:
             raise ValueError(f"c_1 + c_mu must be <= 1, got {self.c_1} + {self.c_mu}")
         if not isinstance(self.active, (bool, np.bool_)):
             raise ValueError(f"active must be True or False, got {self.active!r}")
-        check_choice("nonfinite", self.nonfinite, NONFINITE_POLICIES)
+        check_nonfinite_policy(self.nonfinite, self.penalty)
 
 
 class CMAES:
@@ -95,13 +103,12 @@ class CMAES:
     """
 
     def __init__(self, mean, std, config: CMAESConfig | None = None, **overrides) -> None:
-        base = config or CMAESConfig()
-        self.config = cfg = CMAESConfig(**{**asdict(base), **overrides}) if overrides else base
+        self.config = cfg = resolve_config(CMAESConfig, config, overrides)
         m, std_vector = check_mean_std(mean, std)
         scalar_std = np.ndim(std) == 0  # a scalar gives C = I exactly (no geometric-mean round trip)
         n = self.dim = m.shape[0]
 
-        # Table 1 (eq. 48-58); negative weights unless config.active is False (spec §5's variant).
+        # Table 1 (eq. 48-58); negative weights unless config.active is False (classic CMA-ES).
         lam = self.population_size = cfg.population_size or 4 + int(math.floor(3 * math.log(n)))
         mu = self.mu = cfg.mu or lam // 2
         if mu > lam // 2:  # beyond floor(lambda/2) the weights ln((lambda+1)/2) - ln i are <= 0
@@ -124,7 +131,7 @@ class CMAES:
         )
         if self.c_1 + self.c_mu > 1:
             raise ValueError(f"c_1 + c_mu must be <= 1, got {self.c_1} + {self.c_mu}")
-        negative = np.zeros(lam - mu)  # spec §5: w_i = 0 for i > mu
+        negative = np.zeros(lam - mu)  # active=False (classic CMA-ES): w_i = 0 for i > mu
         if cfg.active and self.c_mu > 0:
             tail = np.minimum(raw[mu:], 0.0)
             if tail.sum() < 0:
@@ -158,7 +165,8 @@ class CMAES:
 
     @property
     def mean(self) -> np.ndarray:
-        return self._mean
+        """Current mean ``m`` ``(n,)`` (a copy)."""
+        return self._mean.copy()
 
     @property
     def cov(self) -> np.ndarray:
@@ -182,8 +190,7 @@ class CMAES:
 
     def tell(self, thetas, returns) -> None:
         """Update ``m, sigma, C`` and the paths from the returns ``(N,)`` of the asked ``thetas (N, n)``."""
-        thetas, returns = check_tell(self._asked, thetas, returns)
-        returns = handle_nonfinite(returns, self.config.nonfinite, self.config.penalty)
+        thetas, returns = checked_tell(self._asked, thetas, returns, self.config)
         n, w, mu_eff = self.dim, self.weights, self.mu_eff
         c_s, c_c, c_1, c_mu = self.c_sigma, self.c_c, self.c_1, self.c_mu
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -235,19 +242,10 @@ class CMAES:
         self.eigen_iteration = self.iteration
 
     def state_dict(self) -> dict:
-        return {
-            "config": asdict(self.config),
-            "mean": self._mean.copy(),
-            "sigma": self.sigma,
-            "C": self.C.copy(),
-            "p_sigma": self.p_sigma.copy(),
-            "p_c": self.p_c.copy(),
-            "B": self.B.copy(),
-            "D": self.D.copy(),
-            "eigen_iteration": self.eigen_iteration,
-            "iteration": self.iteration,
-            "asked": None if self._asked is None else self._asked.copy(),
-        }
+        return saved_state(
+            self, mean=self._mean, sigma=self.sigma, C=self.C, p_sigma=self.p_sigma, p_c=self.p_c, B=self.B, D=self.D,
+            eigen_iteration=self.eigen_iteration, asked=self._asked,
+        )
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "CMAES":
@@ -257,6 +255,5 @@ class CMAES:
         for key in ("C", "p_sigma", "p_c", "B", "D"):
             setattr(opt, key, np.array(state[key], dtype=float))
         opt.eigen_iteration = int(state["eigen_iteration"])
-        opt.iteration = int(state["iteration"])
-        opt._asked = None if state.get("asked") is None else np.array(state["asked"], dtype=float)
+        restore_progress(opt, state, "asked")
         return opt

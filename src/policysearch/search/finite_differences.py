@@ -1,4 +1,4 @@
-"""Finite-difference gradient by linear regression (spec algorithms.md §6, [RS10] eq. 10-13).
+"""Finite-difference gradient by linear regression ([RS10] eq. 10-13).
 
 Per update draw ``N`` perturbations ``delta_i`` and evaluate ``J_i = R(theta + delta_i)``. Regress
 the returns on the rows ``[delta_i^T, 1]`` (eq. 11-12)
@@ -8,7 +8,7 @@ the returns on the rows ``[delta_i^T, 1]`` (eq. 11-12)
 so ``beta[:d]`` is the gradient estimate and ``beta[d]`` the value ``J(theta)``; then
 ``theta <- theta + alpha beta[:d]`` (eq. 10).
 
-PyBrain's ``FiniteDifferences`` (§6, verified) differs in three places, each a config field:
+PyBrain's ``FiniteDifferences`` (``fd.py``) differs in three places, each a config field:
 ``distribution="uniform"`` (``delta ~ U[-eps, eps]^d``), ``decay=0.999`` (``eps <- 0.999 eps``
 after *each* perturbation, also within a batch) and ``bias_column=False`` (rows ``delta_i`` only,
 which biases the gradient when ``J(theta) != 0``). ``FiniteDifferencesConfig.pybrain()`` sets
@@ -22,17 +22,25 @@ Default batch ``N = 2 (d + 1)``: ``d + 1`` rows interpolate exactly (no residual
 freedom), so curvature and evaluation noise enter the gradient unfiltered, and a square random
 design is badly conditioned (condition number of order d, with a heavy tail); with twice the rows
 a Gaussian design's condition number stays near ``(sqrt 2 + 1) / (sqrt 2 - 1) ~ 6`` and the
-``d + 1`` residual degrees of freedom average the noise, for twice the evaluations.
+``d + 1`` residual degrees of freedom average the noise, for twice the evaluations
+(``docs/optimizers.md``, which also records the measured known answers).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from policysearch._validation import check_choice, check_mean_std, check_positive
-from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, check_tell, handle_nonfinite
+from policysearch.search.base import (
+    check_finite_state,
+    check_nonfinite_policy,
+    checked_tell,
+    resolve_config,
+    restore_progress,
+    saved_state,
+)
 
 DISTRIBUTIONS = ("gaussian", "uniform")
 
@@ -63,7 +71,7 @@ class FiniteDifferencesConfig:
             raise ValueError(f"normalize_gradient must be True or False, got {self.normalize_gradient!r}")
         if not (isinstance(self.decay, (int, float)) and 0 < self.decay <= 1):
             raise ValueError(f"decay must be a number in (0, 1], got {self.decay!r}")
-        check_choice("nonfinite", self.nonfinite, NONFINITE_POLICIES)
+        check_nonfinite_policy(self.nonfinite, self.penalty)
 
     @classmethod
     def pybrain(cls, **overrides) -> "FiniteDifferencesConfig":
@@ -81,8 +89,7 @@ class FiniteDifferences:
     """
 
     def __init__(self, mean, std=1.0, config: FiniteDifferencesConfig | None = None, **overrides) -> None:
-        base = config or FiniteDifferencesConfig()
-        self.config = FiniteDifferencesConfig(**{**asdict(base), **overrides}) if overrides else base
+        self.config = resolve_config(FiniteDifferencesConfig, config, overrides)
         mean, scale = check_mean_std(mean, std)
         d = mean.shape[0]
         unknowns = d + 1 if self.config.bias_column else d  # columns of the design matrix
@@ -101,12 +108,13 @@ class FiniteDifferences:
 
     @property
     def mean(self) -> np.ndarray:
-        return self._mean
+        """Current parameters ``theta`` ``(d,)`` (a copy)."""
+        return self._mean.copy()
 
     @property
     def std(self) -> np.ndarray:
-        """Current perturbation scale ``(d,)`` (Gaussian std or uniform half-width)."""
-        return self._scale
+        """Current perturbation scale ``(d,)`` (Gaussian std or uniform half-width; a copy)."""
+        return self._scale.copy()
 
     def ask(self, rng: np.random.Generator) -> np.ndarray:
         """``(N, d)`` rows ``theta + delta_i``; row ``i`` uses scale ``std * decay**i``."""
@@ -131,8 +139,7 @@ class FiniteDifferences:
 
     def tell(self, thetas, returns) -> None:
         """Step along the regression gradient from the returns ``(N,)`` of the asked ``thetas (N, d)``."""
-        thetas, returns = check_tell(self._asked, thetas, returns)
-        returns = handle_nonfinite(returns, self.config.nonfinite, self.config.penalty)
+        thetas, returns = checked_tell(self._asked, thetas, returns, self.config)
         cfg = self.config
         with np.errstate(over="ignore", invalid="ignore"):
             grad, value = self.gradient(self._deltas, returns)  # the drawn deltas, not thetas - theta (rounding)
@@ -148,20 +155,10 @@ class FiniteDifferences:
         self._asked = self._deltas = None
 
     def state_dict(self) -> dict:
-        return {
-            "config": asdict(self.config),
-            "mean": self._mean.copy(),
-            "std": self._scale.copy(),
-            "iteration": self.iteration,
-            "asked": None if self._asked is None else self._asked.copy(),
-            "deltas": None if self._deltas is None else self._deltas.copy(),
-        }
+        return saved_state(self, mean=self._mean, std=self._scale, asked=self._asked, deltas=self._deltas)
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "FiniteDifferences":
         opt = cls(state["mean"], state["std"], FiniteDifferencesConfig(**state["config"]))
-        opt.iteration = int(state["iteration"])
-        for key in ("asked", "deltas"):
-            value = state.get(key)
-            setattr(opt, f"_{key}", None if value is None else np.array(value, dtype=float))
+        restore_progress(opt, state, "asked", "deltas")
         return opt

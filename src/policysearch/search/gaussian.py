@@ -1,5 +1,5 @@
-"""Gaussian search distributions over policy parameters: diagonal (spec algorithms.md §1.1)
-and full covariance with a Cholesky factor (§1.2), plus the weighted ML fit (§7.3).
+"""Gaussian search distributions over policy parameters: diagonal, and full covariance with a
+Cholesky factor, plus the weighted ML fit of [TH] eq. 2.14-2.15.
 
 ``pi(theta | mu, sigma) = prod_j N(theta_j | mu_j, sigma_j^2)``. All methods are batched:
 ``thetas`` is ``(N, d)`` and per-sample results are ``(N,)`` or ``(N, d)``.
@@ -64,7 +64,12 @@ class DiagonalGaussian:
 
 
 def _cholesky(cov: np.ndarray) -> np.ndarray:
-    """Lower Cholesky factor of a symmetrised ``cov``, adding jitter (x10 per retry) if needed (§1.3)."""
+    """Lower Cholesky factor of a symmetrised ``cov``, adding jitter (x10 per retry) if needed.
+
+    The jitter is a numerical guard that makes a covariance which rounding left slightly
+    indefinite factorisable: none at first, then ``1e-12`` times the mean variance, ten times more
+    per retry, up to ``1e-2`` times.
+    """
     cov = 0.5 * (cov + cov.T)
     if not np.all(np.isfinite(cov)):
         raise ValueError("covariance contains non-finite values")
@@ -75,11 +80,11 @@ def _cholesky(cov: np.ndarray) -> np.ndarray:
             return np.linalg.cholesky(cov + jitter * np.eye(cov.shape[0]))
         except np.linalg.LinAlgError:
             jitter = 1e-12 * scale if jitter == 0.0 else jitter * 10.0
-    raise ValueError("covariance is not positive definite, even with jitter up to 1e-1 x its mean variance")
+    raise ValueError("covariance is not positive definite, even with jitter up to 1e-2 x its mean variance")
 
 
 class FullGaussian:
-    """Multivariate Gaussian ``N(mu, Sigma)`` with ``Sigma = A A^T``, A lower-triangular (§1.2).
+    """Multivariate Gaussian ``N(mu, Sigma)`` with ``Sigma = A A^T``, A lower-triangular.
 
     Args:
         mean: ``(d,)``.
@@ -111,6 +116,15 @@ class FullGaussian:
                 raise ValueError(f"cov must be {cov_form}, got shape {cov.shape}")
             factor = _cholesky(cov)
         self.mean, self.cholesky = mean, factor
+
+    @classmethod
+    def from_mean_std(cls, mean, std) -> "FullGaussian":
+        """``N(mean, diag(std^2))`` from an optimizer's start, validated by ``check_mean_std``.
+
+        ``std`` is a positive number (broadcast to ``(d,)``) or ``d`` positive numbers.
+        """
+        mean, std = check_mean_std(mean, std)
+        return cls(mean, std**2)
 
     @property
     def dim(self) -> int:
@@ -148,7 +162,7 @@ class FullGaussian:
         return solve_triangular(self.cholesky, z.T, lower=True, trans="T").T
 
     def score_cholesky(self, thetas) -> np.ndarray:
-        """``tril(A^{-T} (z z^T - I))`` per sample, ``(N, d, d)`` (§1.2)."""
+        """``d log pi / d A = tril(A^{-T} (z z^T - I))`` per sample, ``(N, d, d)``."""
         z = self.whiten(thetas)
         outer = z[:, :, None] * z[:, None, :] - np.eye(self.dim)
         inv_t = solve_triangular(self.cholesky, np.eye(self.dim), lower=True).T  # A^{-T}
@@ -168,7 +182,7 @@ class FullGaussian:
 
 
 def weighted_ml(thetas: np.ndarray, weights: np.ndarray, regularization: float = 1e-10, diagonal: bool = False, center=None):
-    """Weighted maximum-likelihood Gaussian fit (spec §7.3, [TH] eq. 2.14-2.15).
+    """Weighted maximum-likelihood Gaussian fit ([TH] eq. 2.14-2.15).
 
     Args:
         thetas: samples ``(N, d)``.

@@ -1,33 +1,42 @@
-"""Natural Evolution Strategies: xNES and SNES (spec algorithms.md §4).
+"""Natural Evolution Strategies ([WSPS08]): xNES and SNES.
 
-Both draw ``z_k ~ N(0, I)``, shape the returns into rank utilities ``u_k`` (§4.1, so any
-monotone transform of R gives the same run) and follow the natural gradient in local
-(whitened) coordinates (§1.2), where the plain gradient already is the natural one.
+Both draw ``z_k ~ N(0, I)``, shape the returns into rank utilities ``u_k`` (``rank_utilities``,
+[WSG14] Table 1, so any monotone transform of R gives the same run) and follow the natural
+gradient in local (whitened) coordinates ``theta = mu + A z`` ([GSYS10]), where the Fisher
+matrix is the identity and the plain gradient already is the natural one.
 
-* xNES (Glasmachers et al., GECCO 2010; Wierstra et al., JMLR 2014, Alg. 5): full
-  covariance ``A A^T`` with ``A = sigma B``, ``det B = 1``.
-* SNES (Schaul, Glasmachers & Schmidhuber, GECCO 2011): one std per coordinate.
+* xNES ([GSYS10] Alg. 1; [WSG14] Alg. 5): full covariance ``A A^T`` with ``A = sigma B``,
+  ``det B = 1``.
+* SNES ([SGS11]; [WSG14] Alg. 6): one std per coordinate.
+
+Measured evaluation counts against the literature: ``docs/optimizers.md``.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from policysearch._validation import check_choice, check_positive
+from policysearch._validation import check_mean_std, check_positive
 from policysearch.errors import NonFiniteError
-from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, check_tell, handle_nonfinite
-from policysearch.search.gaussian import DiagonalGaussian
+from policysearch.search.base import (
+    check_finite_state,
+    check_nonfinite_policy,
+    checked_tell,
+    resolve_config,
+    restore_progress,
+    saved_state,
+)
 from policysearch.search.shaping import rank_utilities
 
 
 def default_population_size(dim: int) -> int:
-    """``lambda = 4 + floor(3 ln d)`` (JMLR 2014 Table 1; spec §4.2-4.3)."""
+    """``lambda = 4 + floor(3 ln d)`` ([WSG14] Table 1)."""
     return 4 + int(np.floor(3.0 * np.log(dim)))
 
 
-def _check_common(population_size, eta_mu, nonfinite) -> None:
+def _check_common(population_size, eta_mu, nonfinite, penalty) -> None:
     if population_size is not None and (
         isinstance(population_size, bool) or not isinstance(population_size, (int, np.integer)) or population_size < 2
     ):
@@ -35,17 +44,11 @@ def _check_common(population_size, eta_mu, nonfinite) -> None:
             f"population_size must be None (4 + floor(3 ln d)) or an integer >= 2, got {population_size!r}"
         )
     check_positive("eta_mu", eta_mu)
-    check_choice("nonfinite", nonfinite, NONFINITE_POLICIES)
-
-
-def _start(mean, std) -> tuple[np.ndarray, np.ndarray]:
-    """Validated ``mean (d,)`` and ``std (d,)`` (DiagonalGaussian checks shapes and positivity)."""
-    start = DiagonalGaussian(mean, std)
-    return start.mean.copy(), start.std.copy()
+    check_nonfinite_policy(nonfinite, penalty)
 
 
 def _expm_symmetric(matrix: np.ndarray) -> np.ndarray:
-    """``expm`` of a symmetric ``(d, d)`` matrix via ``V diag(e^w) V^T``, re-symmetrised (§4.2)."""
+    """``expm`` of a symmetric ``(d, d)`` matrix via ``V diag(e^w) V^T``, re-symmetrised."""
     matrix = 0.5 * (matrix + matrix.T)
     w, v = np.linalg.eigh(matrix)
     out = (v * np.exp(w)) @ v.T
@@ -54,17 +57,17 @@ def _expm_symmetric(matrix: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class XNESConfig:
-    """xNES hyperparameters; ``None`` means the dimension-dependent default of JMLR 2014 Table 1."""
+    """xNES hyperparameters; ``None`` means the dimension-dependent default of [WSG14] Table 1."""
 
     population_size: int | None = None  # Table 1: 4 + floor(3 ln d)
     eta_mu: float = 1.0  # Table 1: eta_mu = 1
-    eta_sigma: float | None = None  # Table 1: 3(3 + ln d) / (5 d sqrt d) (PyBrain 0.6(3 + ln d)/(d sqrt d))
+    eta_sigma: float | None = None  # Table 1: 3(3 + ln d) / (5 d sqrt d) (PyBrain xnes.py: 0.6(3 + ln d)/(d sqrt d))
     eta_B: float | None = None  # Table 1: same as eta_sigma
     nonfinite: str = "raise"  # or "penalty": NaN/inf returns replaced (see search.base)
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
 
     def __post_init__(self) -> None:
-        _check_common(self.population_size, self.eta_mu, self.nonfinite)
+        _check_common(self.population_size, self.eta_mu, self.nonfinite, self.penalty)
         for name in ("eta_sigma", "eta_B"):
             if getattr(self, name) is not None:
                 check_positive(name, getattr(self, name))
@@ -81,9 +84,8 @@ class XNES:
     """
 
     def __init__(self, mean, std, config: XNESConfig | None = None, **overrides) -> None:
-        base = config or XNESConfig()
-        self.config = XNESConfig(**{**asdict(base), **overrides}) if overrides else base
-        self._mean, std = _start(mean, std)
+        self.config = resolve_config(XNESConfig, config, overrides)
+        self._mean, std = check_mean_std(mean, std)
         d = self._mean.shape[0]
         self.sigma = float(np.exp(np.mean(np.log(std))))
         self.B = np.diag(std / self.sigma)
@@ -116,23 +118,22 @@ class XNES:
         return self.sigma * np.sqrt(np.sum(self.B**2, axis=1))
 
     def ask(self, rng: np.random.Generator) -> np.ndarray:
-        """``(population_size, d)`` samples ``x_k = mu + sigma B z_k`` (§4.2 step 1)."""
+        """``(population_size, d)`` samples ``x_k = mu + sigma B z_k`` ([WSG14] Alg. 5)."""
         self._z = rng.standard_normal((self.population_size, self.dim))
         self._asked = self._mean + self.sigma * self._z @ self.B.T
         return self._asked.copy()
 
     def tell(self, thetas, returns) -> None:
         """Natural-gradient step from the returns ``(N,)`` of the asked ``thetas (N, d)``."""
-        thetas, returns = check_tell(self._asked, thetas, returns)
-        returns = handle_nonfinite(returns, self.config.nonfinite, self.config.penalty)
+        thetas, returns = checked_tell(self._asked, thetas, returns, self.config)
         z, d, eye = self._z, self.dim, np.eye(self.dim)
-        u = rank_utilities(returns)  # §4.1
-        # §4.2 step 2 (JMLR 2014 Alg. 5): gradients in local coordinates
+        u = rank_utilities(returns)  # [WSG14] Table 1
+        # [WSG14] Alg. 5 ([GSYS10] Alg. 1): gradients in local coordinates
         g_delta = u @ z
         g_m = (z * u[:, None]).T @ z - u.sum() * eye  # sum_k u_k (z_k z_k^T - I)
         g_sigma = np.trace(g_m) / d
         g_b = g_m - g_sigma * eye
-        # §4.2 step 3
+        # [WSG14] Alg. 5: the updates of mu, sigma and B
         with np.errstate(over="ignore", invalid="ignore"):
             mean = self._mean + self.config.eta_mu * self.sigma * (self.B @ g_delta)
             sigma = self.sigma * np.exp(0.5 * self.eta_sigma * g_sigma)
@@ -149,40 +150,29 @@ class XNES:
         self._asked = self._z = None
 
     def state_dict(self) -> dict:
-        return {
-            "config": asdict(self.config),
-            "mean": self._mean.copy(),
-            "sigma": self.sigma,
-            "B": self.B.copy(),
-            "iteration": self.iteration,
-            "asked": None if self._asked is None else self._asked.copy(),
-            "z": None if self._z is None else self._z.copy(),
-        }
+        return saved_state(self, mean=self._mean, sigma=self.sigma, B=self.B, asked=self._asked, z=self._z)
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "XNES":
         opt = cls(state["mean"], 1.0, XNESConfig(**state["config"]))
         opt.sigma = float(state["sigma"])
         opt.B = np.array(state["B"], dtype=float).reshape(opt.dim, opt.dim)
-        opt.iteration = int(state["iteration"])
-        if state.get("asked") is not None:
-            opt._asked = np.array(state["asked"], dtype=float)
-            opt._z = np.array(state["z"], dtype=float)
+        restore_progress(opt, state, "asked", "z")
         return opt
 
 
 @dataclass(frozen=True)
 class SNESConfig:
-    """SNES hyperparameters; ``None`` means the dimension-dependent default of JMLR 2014 Table 1."""
+    """SNES hyperparameters; ``None`` means the dimension-dependent default of [WSG14] Table 1."""
 
     population_size: int | None = None  # Table 1: 4 + floor(3 ln d)
     eta_mu: float = 1.0  # Table 1: eta_mu = 1
-    eta_sigma: float | None = None  # Table 1: (3 + ln d) / (5 sqrt d) (PyBrain 0.6(3 + ln d)/(3 sqrt d))
+    eta_sigma: float | None = None  # Table 1: (3 + ln d) / (5 sqrt d) (PyBrain snes.py: 0.6(3 + ln d)/(3 sqrt d))
     nonfinite: str = "raise"  # or "penalty": NaN/inf returns replaced (see search.base)
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
 
     def __post_init__(self) -> None:
-        _check_common(self.population_size, self.eta_mu, self.nonfinite)
+        _check_common(self.population_size, self.eta_mu, self.nonfinite, self.penalty)
         if self.eta_sigma is not None:
             check_positive("eta_sigma", self.eta_sigma)
 
@@ -197,9 +187,8 @@ class SNES:
     """
 
     def __init__(self, mean, std, config: SNESConfig | None = None, **overrides) -> None:
-        base = config or SNESConfig()
-        self.config = SNESConfig(**{**asdict(base), **overrides}) if overrides else base
-        self._mean, self._std = _start(mean, std)
+        self.config = resolve_config(SNESConfig, config, overrides)
+        self._mean, self._std = check_mean_std(mean, std)
         d = self._mean.shape[0]
         self.population_size = self.config.population_size or default_population_size(d)
         self.eta_sigma = float(self.config.eta_sigma or (3.0 + np.log(d)) / (5.0 * np.sqrt(d)))
@@ -220,18 +209,17 @@ class SNES:
         return self._std.copy()
 
     def ask(self, rng: np.random.Generator) -> np.ndarray:
-        """``(population_size, d)`` samples ``x_k = mu + sigma * z_k`` (§4.3)."""
+        """``(population_size, d)`` samples ``x_k = mu + sigma * z_k`` ([WSG14] Alg. 6)."""
         self._z = rng.standard_normal((self.population_size, self.dim))
         self._asked = self._mean + self._std * self._z
         return self._asked.copy()
 
     def tell(self, thetas, returns) -> None:
         """Natural-gradient step from the returns ``(N,)`` of the asked ``thetas (N, d)``."""
-        thetas, returns = check_tell(self._asked, thetas, returns)
-        returns = handle_nonfinite(returns, self.config.nonfinite, self.config.penalty)
+        thetas, returns = checked_tell(self._asked, thetas, returns, self.config)
         z = self._z
-        u = rank_utilities(returns)  # §4.1
-        # §4.3 (JMLR 2014 Alg. 6)
+        u = rank_utilities(returns)  # [WSG14] Table 1
+        # [WSG14] Alg. 6 ([SGS11])
         with np.errstate(over="ignore", invalid="ignore"):
             mean = self._mean + self.config.eta_mu * self._std * (u @ z)
             std = self._std * np.exp(0.5 * self.eta_sigma * (u @ (z**2 - 1.0)))
@@ -243,20 +231,10 @@ class SNES:
         self._asked = self._z = None
 
     def state_dict(self) -> dict:
-        return {
-            "config": asdict(self.config),
-            "mean": self._mean.copy(),
-            "std": self._std.copy(),
-            "iteration": self.iteration,
-            "asked": None if self._asked is None else self._asked.copy(),
-            "z": None if self._z is None else self._z.copy(),
-        }
+        return saved_state(self, mean=self._mean, std=self._std, asked=self._asked, z=self._z)
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "SNES":
         opt = cls(state["mean"], state["std"], SNESConfig(**state["config"]))
-        opt.iteration = int(state["iteration"])
-        if state.get("asked") is not None:
-            opt._asked = np.array(state["asked"], dtype=float)
-            opt._z = np.array(state["z"], dtype=float)
+        restore_progress(opt, state, "asked", "z")
         return opt

@@ -1,59 +1,70 @@
-"""PGPE: policy gradients with parameter-based exploration (spec algorithms.md §3).
+"""PGPE: policy gradients with parameter-based exploration ([SOG10]; [RS10] §3.2).
 
 Independent Gaussians ``theta_j ~ N(mu_j, sigma_j^2)``; each sampled vector is one evaluation.
 
-Symmetric sampling (``symmetric=True``, the PyBrain default, §3.2): per pair draw
-``eps ~ N(0, diag sigma^2)`` and evaluate ``r+ = R(mu + eps)``, ``r- = R(mu - eps)``. With
-``m`` the best return observed so far and ``b`` a moving-average baseline
+Symmetric sampling with reward normalisation (``symmetric=True``, [SOG10], as PyBrain
+``pgpe.py`` codes it, its default): per pair draw ``eps ~ N(0, diag sigma^2)`` and evaluate
+``r+ = R(mu + eps)``, ``r- = R(mu - eps)``. With ``m`` the best return observed so far
+(PyBrain ``bestEvaluation``) and ``b`` a moving-average baseline
 
-    Delta mu    = alpha_mu (r+ - r-) / (2m - r+ - r-) eps                          (§3.2 step 4)
-    c           = (rbar - b) / (m - b),  rbar = (r+ + r-) / 2                     (§3.2 step 5)
+    Delta mu    = alpha_mu (r+ - r-) / (2m - r+ - r-) eps
+    c           = (rbar - b) / (m - b),  rbar = (r+ + r-) / 2
     Delta sigma = alpha_sigma c (eps^2 - sigma^2) / sigma     only if c > 0
-    b          <- 0.9 b + 0.1 rbar                                                (§3.2 step 6)
+    b          <- 0.9 b + 0.1 rbar       (with the old b in c)
 
-The first update only sets ``b`` and changes nothing else (step 3). Both normalised factors lie
-in [-1, 1], so the steps do not depend on the scale or offset of the returns.
+The first update only sets ``b`` and changes nothing else (PyBrain ``pgpe.py``). Both
+normalised factors lie in [-1, 1], so the steps do not depend on the scale or offset of the
+returns.
 
 ``ask`` returns ``(2 n_pairs, d)`` rows ordered ``[mu+eps_1 .. mu+eps_n, mu-eps_1 .. mu-eps_n]``
 (row ``k`` and row ``k + n`` are an antithetic pair). With ``n_pairs > 1`` the per-pair steps are
 averaged, all pairs using the same old ``b`` and the ``m`` that includes the whole batch; ``b``
 then moves towards the batch mean of ``rbar``. ``n_pairs = 1`` is exactly PyBrain's update.
 
-Plain sampling (``symmetric=False``, §3.1): ``2 n_pairs`` independent draws (the same
-evaluations per update as the symmetric variant), ``T = theta - mu``,
-``S = (T^2 - sigma^2)/sigma``, ``Delta mu = alpha_mu mean(r_i T_i)``,
+Plain sampling (``symmetric=False``, [SOG10]'s update with step sizes proportional to
+``sigma^2``): ``2 n_pairs`` independent draws (the same evaluations per update as the symmetric
+variant), ``T = theta - mu``, ``S = (T^2 - sigma^2)/sigma``, ``Delta mu = alpha_mu mean(r_i T_i)``,
 ``Delta sigma = alpha_sigma mean(r_i S_i)`` with ``r_i = (R_i - b) / max(m - b, max_i |R_i - b|)``.
-§3.1 names no normaliser; this one (our choice) keeps ``r_i`` in [-1, 1] like the symmetric
-factors, so an outlier or a change of return scale cannot blow up the step.
+[SOG10]'s plain update has no normaliser; this one (our choice, ``docs/optimizers.md``) keeps
+``r_i`` in [-1, 1] like the symmetric factors, so an outlier or a change of return scale cannot
+blow up the step.
 
-Initial sigma: the constructor's ``std``. PyBrain's default ``epsilon = 2.0`` is the literature
-default (§3.2), used only if the caller passes it.
+Initial sigma: the constructor's ``std``. PyBrain's default ``epsilon = 2.0`` (``pgpe.py``) is
+the literature default, used only if the caller passes it.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from policysearch._validation import check_choice, check_positive
-from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, check_tell, handle_nonfinite
+from policysearch._validation import check_positive
+from policysearch.search.base import (
+    check_finite_state,
+    check_nonfinite_policy,
+    check_std_min,
+    checked_tell,
+    resolve_config,
+    restore_progress,
+    saved_state,
+)
 from policysearch.search.gaussian import DiagonalGaussian
 
-LITERATURE_INITIAL_STD = 2.0  # PyBrain PGPE.epsilon (spec §3.2); the constructor's std wins
-BASELINE_DECAY = 0.9  # PyBrain: b <- 0.9 b + 0.1 rbar (spec §3.2 step 6)
+LITERATURE_INITIAL_STD = 2.0  # PyBrain pgpe.py PGPE.epsilon; the constructor's std wins
+BASELINE_DECAY = 0.9  # PyBrain pgpe.py: b <- 0.9 b + 0.1 rbar
 
 
 @dataclass(frozen=True)
 class PGPEConfig:
-    """Hyperparameters; the defaults are PyBrain's ``PGPE`` (spec §3.2, verified)."""
+    """Hyperparameters; the defaults are PyBrain's ``PGPE`` (``pgpe.py``)."""
 
     learning_rate: float = 0.2  # PyBrain PGPE.learningRate (alpha_mu)
     sigma_learning_rate: float = 0.1  # PyBrain PGPE.sigmaLearningRate (alpha_sigma)
     n_pairs: int = 1  # PyBrain: one antithetic pair (2 evaluations) per update
-    symmetric: bool = True  # PyBrain default; False = plain PGPE of §3.1
+    symmetric: bool = True  # PyBrain default; False = plain (non-symmetric) PGPE of [SOG10]
     weight_decay: float = 0.0  # PyBrain PGPE.wDecay: adds -mu * sigma * wDecay to the mu step
-    std_min: float | None = None  # sigma floor; None = 1e-8 x initial std (spec §3.2 guard)
+    std_min: float | None = None  # sigma floor; None = 1e-8 x initial std (a numerical guard; PyBrain has none)
     nonfinite: str = "raise"  # or "penalty": NaN/inf returns replaced (see search.base)
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
 
@@ -68,7 +79,7 @@ class PGPEConfig:
             raise ValueError(f"weight_decay must be a finite number >= 0, got {self.weight_decay!r}")
         if self.std_min is not None:
             check_positive("std_min", self.std_min)
-        check_choice("nonfinite", self.nonfinite, NONFINITE_POLICIES)
+        check_nonfinite_policy(self.nonfinite, self.penalty)
 
 
 class PGPE:
@@ -81,13 +92,11 @@ class PGPE:
     """
 
     def __init__(self, mean, std, config: PGPEConfig | None = None, **overrides) -> None:
-        base = config or PGPEConfig()
-        self.config = PGPEConfig(**{**asdict(base), **overrides}) if overrides else base
+        self.config = resolve_config(PGPEConfig, config, overrides)
         self.distribution = DiagonalGaussian(mean, std)
         floor = self.config.std_min
         self.std_min = 1e-8 * self.distribution.std if floor is None else np.full(self.distribution.dim, floor)
-        if np.any(self.distribution.std < self.std_min):
-            raise ValueError(f"initial std must be >= std_min = {float(self.std_min.max())}")
+        check_std_min(self.distribution.std, self.std_min)
         self.population_size = 2 * self.config.n_pairs
         self.baseline: float | None = None  # b; None until the first update
         self.best: float | None = None  # m: best return told so far
@@ -97,30 +106,32 @@ class PGPE:
 
     @property
     def mean(self) -> np.ndarray:
-        return self.distribution.mean
+        """Current ``mu`` ``(d,)`` (a copy)."""
+        return self.distribution.mean.copy()
 
     @property
     def std(self) -> np.ndarray:
-        return self.distribution.std
+        """Current ``sigma`` ``(d,)`` (a copy)."""
+        return self.distribution.std.copy()
 
     def ask(self, rng: np.random.Generator) -> np.ndarray:
         """``(2 n_pairs, d)`` vectors: ``[mu + eps_1..n, mu - eps_1..n]`` if symmetric, else i.i.d."""
         n = self.config.n_pairs if self.config.symmetric else self.population_size
-        eps = self.std * rng.standard_normal((n, self.distribution.dim))
+        mu, sigma = self.distribution.mean, self.distribution.std
+        eps = sigma * rng.standard_normal((n, self.distribution.dim))
         self._eps = eps
-        self._asked = np.vstack([self.mean + eps, self.mean - eps]) if self.config.symmetric else self.mean + eps
+        self._asked = np.vstack([mu + eps, mu - eps]) if self.config.symmetric else mu + eps
         return self._asked.copy()
 
     def tell(self, thetas, returns) -> None:
         """Update ``mu``, ``sigma`` and ``b`` from the returns ``(2 n_pairs,)`` of the asked ``thetas``."""
-        thetas, returns = check_tell(self._asked, thetas, returns)
-        returns = handle_nonfinite(returns, self.config.nonfinite, self.config.penalty)
-        cfg, mu, sigma, eps = self.config, self.mean, self.std, self._eps
+        thetas, returns = checked_tell(self._asked, thetas, returns, self.config)
+        cfg, mu, sigma, eps = self.config, self.distribution.mean, self.distribution.std, self._eps
         top = float(np.max(returns))
         m = top if self.best is None else max(self.best, top)
         mean_return = (returns[: cfg.n_pairs] + returns[cfg.n_pairs :]) / 2 if cfg.symmetric else returns
         new_mu, new_sigma = mu, sigma
-        if self.baseline is None:  # §3.2 step 3: the first update only sets the baseline
+        if self.baseline is None:  # PyBrain: the first update only sets the baseline
             new_baseline = float(np.mean(mean_return))
         else:
             b = self.baseline
@@ -129,9 +140,9 @@ class PGPE:
                     mu_step, sigma_step = self._symmetric_steps(returns, m, b, eps, sigma)
                 else:
                     mu_step, sigma_step = self._plain_steps(returns, m, b, eps, sigma)
-                new_mu = mu + cfg.learning_rate * (mu_step - cfg.weight_decay * mu * sigma)  # step 7
+                new_mu = mu + cfg.learning_rate * (mu_step - cfg.weight_decay * mu * sigma)  # PyBrain wDecay
                 new_sigma = np.maximum(sigma + cfg.sigma_learning_rate * sigma_step, self.std_min)
-            new_baseline = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * float(np.mean(mean_return))  # step 6
+            new_baseline = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * float(np.mean(mean_return))
         check_finite_state("PGPE", mean=new_mu, std=new_sigma, baseline=np.array(new_baseline))
         self.distribution = DiagonalGaussian(new_mu, new_sigma)
         self.baseline, self.best = new_baseline, m
@@ -139,7 +150,7 @@ class PGPE:
         self._asked = self._eps = None
 
     def _symmetric_steps(self, returns, m, b, eps, sigma):
-        """Per-pair steps of §3.2 steps 4-5, averaged over the pairs; ``(d,)`` each."""
+        """Per-pair mean and sigma steps of symmetric PGPE (PyBrain ``pgpe.py``), averaged; ``(d,)`` each."""
         n = self.config.n_pairs
         plus, minus = returns[:n], returns[n:]
         denom = 2 * m - plus - minus  # >= |r+ - r-| because m >= r+, r-
@@ -148,13 +159,13 @@ class PGPE:
         spread = m - b  # >= 0: b is an average of returns <= m
         c = (plus + minus) / 2 - b
         c = np.divide(c, spread, out=np.zeros(n), where=np.full(n, spread > 0))
-        c = np.where(c > 0, np.minimum(c, 1.0), 0.0)  # sigma follows only improvements (step 5)
+        c = np.where(c > 0, np.minimum(c, 1.0), 0.0)  # sigma follows only improvements (PyBrain)
         mu_step = np.mean(fakt[:, None] * eps, axis=0)
         sigma_step = np.mean(c[:, None] * (eps**2 - sigma**2) / sigma, axis=0)
         return mu_step, sigma_step
 
     def _plain_steps(self, returns, m, b, eps, sigma):
-        """§3.1 with step sizes proportional to sigma^2 and normalised returns; ``(d,)`` each."""
+        """Plain PGPE ([SOG10]) with step sizes proportional to sigma^2 and normalised returns; ``(d,)`` each."""
         centred = returns - b
         scale = max(m - b, float(np.max(np.abs(centred))))
         r = centred / scale if scale > 0 else np.zeros_like(centred)
@@ -163,17 +174,10 @@ class PGPE:
         return mu_step, sigma_step
 
     def state_dict(self) -> dict:
-        return {
-            "config": asdict(self.config),
-            "mean": self.mean.copy(),
-            "std": self.std.copy(),
-            "std_min": self.std_min.copy(),
-            "baseline": self.baseline,
-            "best": self.best,
-            "iteration": self.iteration,
-            "asked": None if self._asked is None else self._asked.copy(),
-            "eps": None if self._eps is None else self._eps.copy(),
-        }
+        return saved_state(
+            self, mean=self.distribution.mean, std=self.distribution.std, std_min=self.std_min,
+            baseline=self.baseline, best=self.best, asked=self._asked, eps=self._eps,
+        )
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "PGPE":
@@ -181,8 +185,5 @@ class PGPE:
         opt.std_min = np.array(state["std_min"], dtype=float)  # floor of the *initial* std, not the current
         opt.baseline = None if state["baseline"] is None else float(state["baseline"])
         opt.best = None if state["best"] is None else float(state["best"])
-        opt.iteration = int(state["iteration"])
-        for key in ("asked", "eps"):
-            value = state.get(key)
-            setattr(opt, f"_{key}", None if value is None else np.array(value, dtype=float))
+        restore_progress(opt, state, "asked", "eps")
         return opt

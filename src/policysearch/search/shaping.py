@@ -6,10 +6,12 @@ import numpy as np
 
 
 def rank_utilities(returns: np.ndarray) -> np.ndarray:
-    """NES utilities (spec §4.1; Wierstra et al. JMLR 2014), aligned with ``returns`` ``(N,)``.
+    """NES utilities ([WSG14] Table 1), aligned with ``returns`` ``(N,)``.
 
     Rank k = 1 is the best return: ``u_k = max(0, log(N/2 + 1) - log k) / sum - 1/N``, so the
-    utilities sum to zero and only the better half is pushed towards. Ties: stable order.
+    utilities sum to zero (the ``- 1/N`` is the uniform baseline of PyBrain ``rankingfunctions.py``,
+    ``HansenRanking(uniformBaseline=True)``) and only the better half is pushed towards.
+    Ties: stable order.
     """
     returns = np.asarray(returns, dtype=float)
     n = returns.shape[0]

@@ -20,7 +20,7 @@ smaller REINFORCE learning rates than i.i.d. Gaussian noise.
 from __future__ import annotations
 
 import numbers
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -28,7 +28,15 @@ import numpy as np
 from policysearch._validation import as_float_array, check_choice, check_int, check_positive
 from policysearch.policies.explorers import EXPLORERS
 from policysearch.policies.stochastic import StochasticPolicy, episode_scores
-from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, handle_nonfinite
+from policysearch.search.base import check_finite_state, check_nonfinite_policy, handle_nonfinite, resolve_config
+from policysearch.search.baselines import (
+    BASELINES,
+    NORMALIZATIONS,
+    baseline,
+    likelihood_ratio_gradient,
+    normalize_gradient,
+    normalize_returns,
+)
 from policysearch.tasks.base import check_episodes
 
 @runtime_checkable
@@ -50,8 +58,6 @@ class StepLearner(Protocol):
         ...
 
 
-BASELINES = ("none", "mean", "optimal")
-NORMALIZATIONS = ("none", "gradient-norm", "standardize-returns")
 
 
 def _check_config(cfg) -> None:
@@ -66,7 +72,7 @@ def _check_config(cfg) -> None:
     if isinstance(cfg.gamma, bool) or not (isinstance(cfg.gamma, numbers.Real) and 0.0 < cfg.gamma <= 1.0):
         raise ValueError(f"gamma must be a number in (0, 1], got {cfg.gamma!r}")
     check_choice("normalize", cfg.normalize, NORMALIZATIONS)
-    check_choice("nonfinite", cfg.nonfinite, NONFINITE_POLICIES)
+    check_nonfinite_policy(cfg.nonfinite, cfg.penalty)
 
 
 @dataclass(frozen=True)
@@ -115,10 +121,7 @@ class _StepLearner:
     _config_cls: type = StepREINFORCEConfig
 
     def __init__(self, controller, initial_params, explorer, config=None, **overrides) -> None:
-        base = config or self._config_cls()
-        if not isinstance(base, self._config_cls):
-            raise TypeError(f"config must be a {self._config_cls.__name__}, got {type(base).__name__}")
-        self.config = replace(base, **overrides) if overrides else base
+        self.config = resolve_config(self._config_cls, config, overrides)
         expected = f"{controller.n_params} finite numbers (controller.n_params)"
         params = as_float_array("initial_params", initial_params, expected)
         if params.shape != (controller.n_params,) or not np.all(np.isfinite(params)):
@@ -159,10 +162,7 @@ class _StepLearner:
         weights = np.broadcast_to(discount, alive.shape) if discount_scores else None
         scores = episode_scores(self.controller, self._params, self.explorer, episodes, weights,
                                 include_exploration=self.config.learn_exploration)
-        if self.config.normalize == "standardize-returns":
-            spread = returns.std()
-            returns = (returns - returns.mean()) / (spread if spread > 0 else 1.0)
-        return returns, scores
+        return normalize_returns(self.config.normalize, returns), scores
 
     def gradient(self, episodes) -> np.ndarray:
         """The ascent direction ``(n_scores,)``: controller part, then log-std part if learned."""
@@ -172,10 +172,7 @@ class _StepLearner:
         """One gradient step on the controller (and exploration) parameters from ``episodes``."""
         cfg, n_theta = self.config, self._params.size
         with np.errstate(over="ignore", invalid="ignore"):
-            grad = self.gradient(episodes)
-            if cfg.normalize == "gradient-norm":
-                norm = np.linalg.norm(grad)
-                grad = grad / norm if norm > 0 else grad
+            grad = normalize_gradient(cfg.normalize, self.gradient(episodes))
             params = self._params + cfg.learning_rate * grad[:n_theta]
             log_std = self.explorer.params
             if cfg.learn_exploration:
@@ -234,16 +231,8 @@ class StepREINFORCE(_StepLearner):
 
     def gradient(self, episodes) -> np.ndarray:
         returns, scores = self._returns_and_scores(episodes, discount_scores=False)
-        if self.config.baseline == "none":
-            baseline = 0.0
-        elif self.config.baseline == "mean":
-            baseline = float(np.mean(returns))
-        else:  # b_k = sum_i psi_ik^2 R_i / sum_i psi_ik^2 ([PS08]); mean where psi_k = 0
-            weight = scores**2
-            total = weight.sum(axis=0)
-            baseline = np.divide(weight.T @ returns, total, out=np.full(total.shape, np.mean(returns)), where=total > 0)
-        self.baseline = baseline
-        return np.mean(scores * (returns[:, None] - baseline), axis=0)
+        self.baseline = baseline(self.config.baseline, scores, returns)
+        return likelihood_ratio_gradient(scores, returns, self.baseline)
 
 
 class StepENAC(_StepLearner):

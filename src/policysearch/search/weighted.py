@@ -1,12 +1,14 @@
-"""Reward-weighted updates of a Gaussian search distribution (spec algorithms.md §9).
+"""Reward-weighted updates of a Gaussian search distribution (episodic forms as in [DNP13]).
 
-* ``RWR``: reward-weighted regression, ``w_i = exp(beta (R_i - max R))`` then the weighted
-  ML fit (§7.3). No KL control: ``beta`` sets the greediness and must suit the return scale.
-* ``PoWER``: episodic PoWER with constant exploration; the mean moves to the transformed-return
-  weighted average of the ``n_best`` best rollouts seen so far.
-* ``PIBB``: PI^BB weights ``P_i = exp(-h (S_i - min S) / (max S - min S))`` of the costs
-  ``S = -R`` (or CEM's uniform weights on the elite), new mean, and the covariance re-estimated
-  around the *old* mean with a low-pass filter (PI²-CMA / dmpbbo ``UpdaterCovarAdaptation``).
+* ``RWR`` ([PS07]): reward-weighted regression, ``w_i = exp(beta (R_i - max R))`` then the
+  weighted ML fit (``weighted_ml``, [TH] eq. 2.14-2.15). No KL control: ``beta`` sets the
+  greediness and must suit the return scale.
+* ``PoWER`` ([KP09]): episodic PoWER with constant exploration; the mean moves to the
+  transformed-return weighted average of the ``n_best`` best rollouts seen so far.
+* ``PIBB``: PI^BB (Stulp & Sigaud 2012) weights ``P_i = exp(-h (S_i - min S) / (max S - min S))``
+  of the costs ``S = -R`` ([SS12]; or CEM's uniform weights on the elite), new mean, and the
+  covariance re-estimated around the *old* mean with a low-pass filter (PI²-CMA, [SS12]; dmpbbo
+  ``UpdaterCovarAdaptation``).
 
 All weights are normalised to sum 1. Equal returns give equal weights and the update proceeds
 (as dmpbbo's ``costs_to_weights``): the distribution is re-estimated from the samples alone.
@@ -14,13 +16,21 @@ All weights are normalised to sum 1. Equal returns give equal weights and the up
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from policysearch._validation import check_choice, check_int, check_positive
-from policysearch.search.base import NONFINITE_POLICIES, check_finite_state, check_tell, handle_nonfinite
-from policysearch.search.gaussian import DiagonalGaussian, FullGaussian, weighted_ml
+from policysearch.search.base import (
+    check_finite_state,
+    check_nonfinite_policy,
+    check_std_min,
+    checked_tell,
+    resolve_config,
+    restore_progress,
+    saved_state,
+)
+from policysearch.search.gaussian import FullGaussian, weighted_ml
 
 WEIGHTINGS = ("exponential", "cem")
 
@@ -28,7 +38,7 @@ WEIGHTINGS = ("exponential", "cem")
 def _check_common(config) -> None:
     """Fields every config here shares."""
     check_int("n_samples", config.n_samples, 1)
-    check_choice("nonfinite", config.nonfinite, NONFINITE_POLICIES)
+    check_nonfinite_policy(config.nonfinite, config.penalty)
     for name in ("diagonal", "beta_from_std"):
         if hasattr(config, name) and not isinstance(getattr(config, name), bool):
             raise ValueError(f"{name} must be True or False, got {getattr(config, name)!r}")
@@ -51,30 +61,32 @@ def exponential_weights(returns: np.ndarray, beta: float, from_std: bool = False
 
 class WeightedMLSearch:
     """Shared by the sample-weighting methods (RWR, PoWER, PI^BB, REPS): a ``FullGaussian``,
-    ask/tell checks, the weighted-ML refit in ``_update``, state for bit-for-bit resume."""
+    ask/tell checks, the refit that each method's ``_update`` computes, state for bit-for-bit
+    resume. ``mean``, ``std`` and ``cov`` return copies."""
 
     Config: type = object
     name = ""
 
     def __init__(self, mean, std, config=None, **overrides) -> None:
-        base = config or self.Config()
-        self.config = replace(base, **overrides) if overrides else base
-        diagonal = DiagonalGaussian(mean, std)  # validates std > 0 with a message naming it
-        self.distribution = FullGaussian(diagonal.mean, diagonal.std**2)
+        self.config = resolve_config(self.Config, config, overrides)
+        self.distribution = FullGaussian.from_mean_std(mean, std)
         self.iteration = 0
         self._asked: np.ndarray | None = None
         self.last_weights: np.ndarray | None = None
 
     @property
     def mean(self) -> np.ndarray:
-        return self.distribution.mean
+        """Current mean ``(d,)`` (a copy)."""
+        return self.distribution.mean.copy()
 
     @property
     def std(self) -> np.ndarray:
+        """Marginal standard deviations ``sqrt(diag Sigma)`` ``(d,)`` (a new array)."""
         return self.distribution.std
 
     @property
     def cov(self) -> np.ndarray:
+        """Covariance ``Sigma`` ``(d, d)`` (a new array)."""
         return self.distribution.cov
 
     def ask(self, rng: np.random.Generator) -> np.ndarray:
@@ -84,8 +96,7 @@ class WeightedMLSearch:
 
     def tell(self, thetas, returns) -> None:
         """Update from the returns ``(N,)`` of the asked ``thetas (N, d)``."""
-        thetas, returns = check_tell(self._asked, thetas, returns)
-        returns = handle_nonfinite(returns, self.config.nonfinite, self.config.penalty)
+        thetas, returns = checked_tell(self._asked, thetas, returns, self.config)
         mean, cov = self._update(thetas, returns)
         check_finite_state(self.name, mean=mean, cov=cov)
         self.distribution = FullGaussian(mean, cov)
@@ -96,24 +107,17 @@ class WeightedMLSearch:
         raise NotImplementedError
 
     def _regularization(self) -> float:
-        """``lambda * tr(Sigma)/d``: the §7.3 regulariser relative to the current spread."""
+        """``lambda * tr(Sigma)/d``: the regulariser of the weighted ML fit, relative to the current spread."""
         return self.config.regularization * float(np.mean(self.distribution.std**2))
 
     def state_dict(self) -> dict:
-        return {
-            "config": asdict(self.config),
-            "mean": self.mean.copy(),
-            "cholesky": self.distribution.cholesky.copy(),
-            "iteration": self.iteration,
-            "asked": None if self._asked is None else self._asked.copy(),
-        }
+        return saved_state(self, mean=self.distribution.mean, cholesky=self.distribution.cholesky, asked=self._asked)
 
     @classmethod
     def from_state_dict(cls, state: dict):
         opt = cls(state["mean"], 1.0, cls.Config(**state["config"]))
         opt.distribution = FullGaussian(state["mean"], cholesky=state["cholesky"])
-        opt.iteration = int(state["iteration"])
-        opt._asked = None if state.get("asked") is None else np.array(state["asked"], dtype=float)
+        restore_progress(opt, state, "asked")
         return opt
 
 
@@ -124,7 +128,7 @@ class RWRConfig:
     beta: float = 0.7  # mushroom-rl examples/lqr_bbo.py; tune it to the return scale (or beta_from_std)
     beta_from_std: bool = False  # True: R / std(R) first, so beta is scale-free (a standardised temperature)
     n_samples: int = 100  # mushroom-rl examples/lqr_bbo.py: 100 episodes per fit
-    regularization: float = 1e-10  # §7.3 lambda, relative to tr(Sigma)/d of the sampling distribution
+    regularization: float = 1e-10  # lambda on diag(Sigma'), relative to tr(Sigma)/d of the sampling distribution
     diagonal: bool = False  # full covariance; True keeps diag(Sigma') only
     nonfinite: str = "raise"  # or "penalty": NaN/inf returns replaced (see search.base)
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
@@ -135,7 +139,7 @@ class RWRConfig:
 
 
 class RWR(WeightedMLSearch):
-    """Reward-weighted regression over a full-covariance Gaussian (Peters & Schaal, ICML 2007)."""
+    """Reward-weighted regression over a full-covariance Gaussian ([PS07])."""
 
     Config = RWRConfig
     name = "RWR"
@@ -143,15 +147,15 @@ class RWR(WeightedMLSearch):
     def _update(self, thetas, returns):
         cfg = self.config
         self.last_weights = exponential_weights(returns, cfg.beta, cfg.beta_from_std)
-        return weighted_ml(thetas, self.last_weights, self._regularization(), cfg.diagonal)  # §7.3
+        return weighted_ml(thetas, self.last_weights, self._regularization(), cfg.diagonal)  # [TH] eq. 2.14-2.15
 
 
 @dataclass(frozen=True)
 class PoWERConfig:
     """Hyperparameters of episodic PoWER with constant exploration."""
 
-    n_samples: int = 1  # Kober & Peters' example code: one new rollout per update
-    n_best: int = 10  # spec §9 / Kober & Peters 2009: reuse the 10 best rollouts seen so far
+    n_samples: int = 1  # [KP09] example code: one new rollout per update
+    n_best: int = 10  # [KP09]: reuse the (about) 10 best rollouts seen so far
     beta: float = 1.0  # R' = exp(beta (R - max R)) > 0 (our transform; PoWER needs R' >= 0); scale-dependent
     beta_from_std: bool = False  # True: divide R by the std of the n_best returns first
     nonfinite: str = "raise"
@@ -164,7 +168,7 @@ class PoWERConfig:
 
 
 class PoWER(WeightedMLSearch):
-    """Episodic PoWER (Kober & Peters, NIPS 2008 / MLJ 2011); exploration std stays ``std``.
+    """Episodic PoWER ([KP09]); exploration std stays ``std``.
 
     The "importance sampling" of PoWER is the reuse of the ``n_best`` best rollouts of all
     iterations, with their raw returns (no likelihood ratios), so it assumes a stationary,
@@ -192,7 +196,7 @@ class PoWER(WeightedMLSearch):
         self.memory_thetas, self.memory_returns = pool_thetas[best], pool_returns[best]
         weights = exponential_weights(self.memory_returns, cfg.beta, cfg.beta_from_std)  # R' / sum R'
         self.last_weights = weights
-        # theta <- theta + sum_i (theta_i - theta) R'_i / sum_i R'_i  (Kober & Peters, episodic form)
+        # theta <- theta + sum_i (theta_i - theta) R'_i / sum_i R'_i  ([KP09], episodic form)
         mean = theta + weights @ (self.memory_thetas - theta)
         return mean, self.distribution.cov
 
@@ -215,7 +219,7 @@ class PIBBConfig:
 
     n_samples: int = 15  # dmpbbo demoOptimizationTask.cpp: 15 samples per update
     weighting: str = "exponential"  # PI^BB weights (dmpbbo "PI-BB"); "cem": uniform on the elite
-    eliteness: float = 10.0  # h (Stulp & Sigaud; dmpbbo costs_to_weights eliteness = 10)
+    eliteness: float = 10.0  # h ([SS12]; dmpbbo costs_to_weights eliteness = 10)
     elite_fraction: float = 0.5  # for "cem": bolero CEMOptimizer elite_frac = 0.5
     rho: float = 0.5  # low-pass Sigma <- (1-rho) Sigma + rho Sigma'; dmpbbo demoOptimizationTask.cpp 0.5
     std_min: float | None = None  # floor on sqrt(diag Sigma) (dmpbbo diagonal_min); None = none
@@ -237,15 +241,16 @@ class PIBBConfig:
 
 
 class PIBB(WeightedMLSearch):
-    """PI^BB (Stulp & Sigaud 2012) / CEM-style reward-weighted averaging with covariance adaptation."""
+    """PI^BB (Stulp & Sigaud 2012; PI²-CMA's covariance update, [SS12]) / CEM-style reward-weighted
+    averaging with covariance adaptation."""
 
     Config = PIBBConfig
     name = "PIBB"
 
     def __init__(self, mean, std, config=None, **overrides) -> None:
         super().__init__(mean, std, config, **overrides)
-        if self.config.std_min is not None and np.any(self.std < self.config.std_min):
-            raise ValueError(f"initial std must be >= std_min = {self.config.std_min}")
+        if self.config.std_min is not None:
+            check_std_min(self.std, self.config.std_min)
 
     def weights(self, returns: np.ndarray) -> np.ndarray:
         """Normalised sample weights ``(N,)`` from returns ``(N,)``."""
@@ -260,7 +265,7 @@ class PIBB(WeightedMLSearch):
             span = float(scaled.max() - scaled.min())
             if span == 0.0:
                 weights = np.ones(n)  # dmpbbo: equal costs, equal weights
-            else:  # P_i = exp(-h (S_i - min S) / (max S - min S)), S = -R  (spec §9)
+            else:  # P_i = exp(-h (S_i - min S) / (max S - min S)), S = -R  ([SS12])
                 weights = np.exp(-cfg.eliteness * (scaled.max() - scaled) / span)
         return weights / weights.sum()
 
