@@ -64,7 +64,7 @@ def test_invalid_config(field, value, message):
         CartPoleConfig(**{field: value})
 
 
-# ---- dynamics: spec §1.5 known answers -------------------------------------------------------
+# ---- dynamics: known answers of the [BSA83] equations of motion (analytic) -------------------
 @pytest.mark.parametrize("cfg", [CFG, COMPAT], ids=["correct", "compat"])
 def test_rest_stays_at_rest(cfg):
     x = np.zeros((3, 4))
@@ -77,7 +77,7 @@ def test_rest_stays_at_rest(cfg):
 @pytest.mark.parametrize("theta", [1e-4, -3e-4, 9e-4])
 def test_small_angle_linearisation(theta):
     g, l, mp, mc = 9.81, 0.5, 0.1, 1.0
-    expected = g * theta * (mc + mp) / (l * (4 / 3 * (mc + mp) - mp))  # spec §1.5
+    expected = g * theta * (mc + mp) / (l * (4 / 3 * (mc + mp) - mp))  # small-angle limit of the [BSA83] equations
     theta_acc = _deriv1([theta, 0.0, 0.3, 0.0], 0.0)[1]
     # relative error of the linearisation is O(theta^2) <= 1e-6 here
     np.testing.assert_allclose(theta_acc, expected, rtol=2 * theta**2 + 1e-14)
@@ -127,7 +127,7 @@ def test_rk4_against_solve_ivp(cfg):
 
 
 def test_one_rk4_step_without_force_near_upright_agrees_to_1e7():
-    # the spec's "agrees to 1e-8" only holds near rest without force; measured max 2e-8 here
+    # one RK4 step agreeing with solve_ivp to 1e-8 only holds near rest without force; measured max 2e-8 here
     rng = np.random.default_rng(9)
     for x0 in rng.uniform(-1, 1, (10, 4)) * [0.2, 0.0, 0.5, 0.0]:
         np.testing.assert_allclose(rk4_step(x0[None], np.zeros(1))[0], _exact_step(x0, 0.0), rtol=0, atol=1e-7)
@@ -179,7 +179,7 @@ def test_initial_states_distribution_and_draw_order():
     np.testing.assert_allclose(x[:, [0, 2]], (2 * u - 1) * [0.2, 0.5], rtol=0, atol=1e-15)
 
 
-# ---- reward and termination (§1.2) --------------------------------------------------------------
+# ---- reward and termination ([PyBrain] `balancetask.py`, docs/cartpole.md) ----------------------
 def test_reward_and_termination_hand_built_states():
     states = np.array(
         [

@@ -68,7 +68,7 @@ def steps(opt, rng, n, f=sphere, transform=lambda r: r):
 @pytest.mark.parametrize("f, x0, sigma0", [(sphere, 1.0, 1.0), (rosenbrock, 0.0, 0.5)], ids=["sphere", "rosenbrock"])
 def test_evaluations_within_115_percent_of_pycma_at_d10(f, x0, sigma0, active):
     # Issue's acceptance criterion: median evaluations to f < 1e-10 over 10 seeds, d = 10, same
-    # lambda and sigma0. Like with like: our positive-weights variant (active=False, spec §5) against
+    # lambda and sigma0. Like with like: our positive-weights variant (active=False, as [pycma] `cma/purecma.py`) against
     # pycma with CMA_active=False, our default active=True against pycma's default CMA_active=True. A run stuck in
     # Rosenbrock's local minimum (about 1 in 10) counts as infinitely many evaluations.
     d, budget = 10, (4_000 if f is sphere else 12_000)  # about 2x the medians
@@ -89,8 +89,9 @@ def test_evaluations_within_115_percent_of_pycma_at_d10(f, x0, sigma0, active):
     ],
 )
 def test_known_answer_evaluations(f, d, x0, sigma0, spec_median, min_success):
-    # spec §5 (purecma medians over 10 seeds); purecma differs in d_sigma and the sigma update, so
-    # only generous bounds: median in [0.6, 1.25] x the spec's, successes within 3x the spec's median.
+    # measured with [pycma]'s `cma/purecma.py` (medians over 10 seeds, docs/optimizers.md); purecma
+    # differs in d_sigma and the sigma update, so only generous bounds: median in [0.6, 1.25] x
+    # purecma's, successes within 3x purecma's median.
     counts = [evals_to_target(CMAES(np.full(d, x0), sigma0), f, s, 3 * spec_median) for s in range(10)]
     assert sum(c is not None for c in counts) >= min_success, counts
     assert 0.6 * spec_median <= median_evals(counts) <= 1.25 * spec_median, counts

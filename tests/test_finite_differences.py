@@ -23,7 +23,7 @@ def _regress(opt, returns_fn, seed=0):
 @pytest.mark.parametrize("distribution", ["gaussian", "uniform"])
 @pytest.mark.parametrize("n_samples", [4, 7, 50])
 def test_linear_returns_are_recovered_to_machine_precision(distribution, n_samples):
-    # spec §6: J = c^T theta + c0 -> beta = (c, J(theta)) for any design with N >= d + 1
+    # [RS10] eq. 10-13: J = c^T theta + c0 -> beta = (c, J(theta)) for any design with N >= d + 1
     c, c0 = np.array([0.3, -1.7, 2.5]), 4.2
     opt = FiniteDifferences(THETA, 0.7, n_samples=n_samples, distribution=distribution)
     grad, value = _regress(opt, lambda t: t @ c + c0)
@@ -37,7 +37,7 @@ def test_without_bias_column_an_offset_biases_the_gradient():
     grad, value = _regress(opt, lambda t: (t - THETA) @ c)  # J(theta) = 0: exact
     np.testing.assert_allclose(grad, c, atol=1e-12)
     assert value is None
-    grad, _ = _regress(opt, lambda t: (t - THETA) @ c + 5.0)  # J(theta) = 5: PyBrain's bias (§6)
+    grad, _ = _regress(opt, lambda t: (t - THETA) @ c + 5.0)  # J(theta) = 5: PyBrain's bias ([PyBrain] `.../finitedifference/fd.py`)
     assert np.max(np.abs(grad - c)) > 0.1
 
 

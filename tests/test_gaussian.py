@@ -36,7 +36,7 @@ def test_scores_equal_finite_differences_of_log_prob():
 
 @pytest.mark.parametrize("parameterization", ["std", "log"])
 def test_score_identities_monte_carlo(parameterization):
-    # E[score] = 0 and E[score score^T] = F (block diagonal), within 3 standard errors (spec §1.4)
+    # E[score] = 0 and E[score score^T] = F (block diagonal), within 3 standard errors (analytic; docs/policy_gradients.md)
     dist = DiagonalGaussian(MU, SIGMA)
     x = dist.sample(np.random.default_rng(2), 100_000)
     other = dist.score_std(x) if parameterization == "std" else dist.score_log_std(x)

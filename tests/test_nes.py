@@ -42,7 +42,8 @@ def steps(opt, rng, n, transform=lambda r: r, f=sphere):
     return np.array(means)
 
 
-# spec §4.5: measured 1872 [1792-1936], 2320 [2250-2470], 549 [408-990]; thresholds in >= 8/10 seeds
+# measured with an independent implementation (docs/optimizers.md): 1872 [1792-1936],
+# 2320 [2250-2470], 549 [408-990]; thresholds in >= 8/10 seeds
 @pytest.mark.parametrize(
     "cls, f, d, x0, std0, budget",
     [
@@ -79,7 +80,7 @@ def test_initial_std_gives_diagonal_covariance_with_unit_det_b():
 
 
 def test_xnes_step_matches_the_update_equations():
-    # §4.2 written out with scipy's general expm as an independent oracle
+    # the xNES update ([GSYS10]; [WSG14] Alg. 5) written out with scipy's general expm as an independent oracle
     rng = np.random.default_rng(1)
     opt = XNES(np.array([1.0, -1.0, 2.0]), np.array([0.5, 1.0, 2.0]), eta_mu=0.7)
     mu, sigma, b, d = opt.mean, opt.sigma, opt.B.copy(), 3
@@ -135,7 +136,7 @@ def test_xnes_is_rotation_invariant():
 
 @pytest.mark.parametrize("cls", [XNES, SNES])
 def test_monotone_transform_of_returns_gives_identical_run(cls):
-    # shaping uses ranks only (§4.1); sphere costs stay well above exp's resolution here
+    # shaping uses ranks only ([WSG14] Table 1 utilities); sphere costs stay well above exp's resolution here
     plain = steps(cls(np.ones(3), 1.0), np.random.default_rng(7), 25)
     for transform in (np.exp, lambda r: r**3 - 5.0, lambda r: 1e9 * r):
         np.testing.assert_array_equal(steps(cls(np.ones(3), 1.0), np.random.default_rng(7), 25, transform), plain)

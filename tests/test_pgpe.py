@@ -17,7 +17,7 @@ def sphere(thetas):
 
 
 def evals_to_target(d, seed, budget=2000, target=1e-6, **config):
-    """Evaluations until the best sample so far has f = ||x||^2 < target (spec §3.3); None if never."""
+    """Evaluations until the best sample so far has f = ||x||^2 < target (docs/optimizers.md); None if never."""
     rng = np.random.default_rng(seed)
     opt = PGPE(np.ones(d), 1.0, **config)
     evals, best = 0, np.inf
@@ -33,7 +33,8 @@ def evals_to_target(d, seed, budget=2000, target=1e-6, **config):
 
 
 def test_known_answer_sphere_d5():
-    # spec §3.3: d = 5 reaches f_best < 1e-6 within 2000 evaluations in >= 8/10 seeds (median 732)
+    # measured with an independent implementation (docs/optimizers.md): d = 5 reaches f_best < 1e-6
+    # within 2000 evaluations in >= 8/10 seeds (median 732)
     results = [evals_to_target(5, seed) for seed in range(10)]
     reached = [r for r in results if r is not None]
     assert len(reached) >= 8
@@ -48,7 +49,7 @@ def test_known_answer_medians_match_the_spec(d, spec_median):
 
 
 def test_plain_variant_also_converges():
-    # §3.1 with 2 i.i.d. samples per update (same evaluations as one symmetric pair)
+    # plain PGPE ([SOG10]) with 2 i.i.d. samples per update (same evaluations as one symmetric pair)
     results = [evals_to_target(5, seed, symmetric=False) for seed in range(10)]
     assert sum(r is not None for r in results) >= 8
 

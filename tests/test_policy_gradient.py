@@ -22,7 +22,7 @@ def _estimate(n=200_000, seed=0, offset=0.0, **config):
 
 @pytest.mark.parametrize("baseline", ["none", "mean", "optimal"])
 def test_quadratic_oracle_mean_and_std(baseline):
-    # J(mu, sigma) = -sum(mu^2 + sigma^2): dJ/dmu = -2 mu, dJ/dsigma = -2 sigma exactly (spec §1.4)
+    # J(mu, sigma) = -sum(mu^2 + sigma^2): dJ/dmu = -2 mu, dJ/dsigma = -2 sigma exactly (analytic)
     grad = _estimate(baseline=baseline, learn_std=True)
     expected = np.concatenate([-2 * MU, -2 * SIGMA])
     np.testing.assert_allclose(grad, expected, atol=0.05 * np.abs(expected).max())

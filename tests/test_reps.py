@@ -32,7 +32,7 @@ def kl_to_uniform(w, n):
     return float(np.sum(nz * np.log(n * nz)))
 
 
-def dual(eta, r, eps):  # g(eta) of §7.1, written independently of the module
+def dual(eta, r, eps):  # g(eta) of [PMA10], written independently of the module
     return eta * eps + eta * (logsumexp(r / eta) - np.log(r.size))
 
 
@@ -50,7 +50,7 @@ def json_round_trip(state):
     return json.loads(json.dumps(jsonable(state)))
 
 
-# --- the dual (§7.1-7.2, known answers §7.6) --------------------------------------------------
+# --- the dual ([PMA10]; [bolero] `reps.py`, known answers docs/optimizers.md) -----------------
 
 
 def test_two_sample_known_answer():
@@ -121,7 +121,7 @@ def test_dual_property(raw, pattern, log_scale, eps):
     if eta == 1e-8:
         assert kl <= eps + 1e-9  # the bound cannot be met: all weight on the best
         return
-    assert abs(kl - eps) < 1e-5  # §7.6; implies the 5 % for eps >= 2e-4
+    assert abs(kl - eps) < 1e-5  # KL = eps at an interior eta ([PMA10]); implies the 5 % for eps >= 2e-4
     assert abs(kl - eps) <= 0.05 * eps
     r = normalised(returns) - 1.0  # shifted by max r: g - max r is O(eta), so the difference quotient is accurate
     h = 1e-5 * eta
@@ -197,8 +197,9 @@ def _evals_to_target(d, n, seed, target=1e-10, budget=1000, **config):
 
 @pytest.mark.slow
 def test_sphere_2d_known_answer():
-    # §7.6: eps = 1, N = 25, sigma0 = 1, x0 = 1: <= 1000 evaluations to 1e-10 in >= 8/10 seeds
-    # (spec measured median 437; this implementation: 10/10, median 325, range 275-350)
+    # known answer (docs/optimizers.md): eps = 1, N = 25, sigma0 = 1, x0 = 1: <= 1000 evaluations
+    # to 1e-10 in >= 8/10 seeds
+    # (an independent implementation measured median 437; this implementation: 10/10, median 325, range 275-350)
     results = [_evals_to_target(2, 25, seed, epsilon=1.0) for seed in range(10)]
     done = [r for r in results if r is not None]
     assert len(done) >= 8
@@ -207,7 +208,7 @@ def test_sphere_2d_known_answer():
 
 @pytest.mark.slow
 def test_sphere_5d_mean_improves():
-    # §7.6: in d = 5 premature convergence is expected, so check improvement of the mean only
+    # [ALP15], docs/optimizers.md: in d = 5 premature convergence is expected, so check improvement of the mean only
     # (measured: f(mean) after 20 updates of N = 50, 10 seeds: median 1.2e-5, worst 0.0495 from f(x0) = 5)
     finals = []
     for seed in range(10):
@@ -310,7 +311,7 @@ def test_resume_from_state_dict_is_bit_for_bit():
     assert resumed.iteration == 10 and resumed.last_eta == straight.last_eta
 
 
-# --- contextual REPS (§7.5) -------------------------------------------------------------------
+# --- contextual REPS ([DNP13]; [bolero] `creps.py`) -------------------------------------------
 
 
 def test_bolero_baseline_case():

@@ -207,7 +207,7 @@ def test_held_noise_holds_and_scores_every_step_or_only_resampling_steps():
     resampled = np.hstack([np.ones((3, 1), bool), changed])
     every_step = episode_scores(ctrl, params, held, ep)
     gaussian = episode_scores(ctrl, params, GaussianActionNoise(1, 0.5), ep)
-    np.testing.assert_allclose(every_step, gaussian, rtol=1e-12)  # the §10.1 score of the held noise
+    np.testing.assert_allclose(every_step, gaussian, rtol=1e-12)  # the [RS10] eq. 2, 7-9 score of the held noise
     only = HeldActionNoise(1, 0.5, p=0.25, score_only_at_resampling=True)
     same = _explorative_episodes(ctrl, params, only, n=3, steps=400, seed=4)  # same draws as `held`
     np.testing.assert_array_equal(same.actions, ep.actions)
@@ -257,7 +257,7 @@ def test_reinforce_gradient_matches_the_analytic_gradient(baseline):
 
 def test_sde_reinforce_gradient_is_exact_for_one_step_and_overcounts_longer_episodes():
     # T = 1: the per-step likelihood is the episode's; J = -(|theta - w|^2 + sum_i sigma_hat_i^2).
-    # T > 1: Theta_hat is shared by the steps, the per-step scores (spec §10.2) are summed as if
+    # T > 1: Theta_hat is shared by the steps, the per-step scores ([RS10] eq. 24-27) are summed as if
     # independent, and on this bandit (isotropic o, equal sigma_hat) the estimate is
     # (1 + (T - 1) / O) times the true theta gradient (cross terms E[o o^T / |o|^2] = I / O).
     for steps, factor in ((1, 1.0), (5, 3.0)):
@@ -281,10 +281,10 @@ def test_sde_reinforce_gradient_is_exact_for_one_step_and_overcounts_longer_epis
 
 @pytest.mark.parametrize("steps, random_length", [(1, False), (3, True)])
 def test_enac_w_is_the_natural_gradient(steps, random_length):
-    # spec §2.4 known answer, step-based analogue: psi = [sum_t grad log pi, 1] regressed on R gives
+    # [PS08] eNAC known answer (analytic), step-based analogue: psi = [sum_t grad log pi, 1] regressed on R gives
     # w = F^-1 g = [-2 sigma^2 (theta - w*), -sigma^2] (Fisher per step: o o^T / sigma^2 and 2 for log sigma);
     # the intercept is the average return -E[L] (|theta - w*|^2 + sigma^2). The random contexts add
-    # return noise, so N = 1e5 (max error 4 % over 20 seeds) instead of the spec's 1e4 (median 5.4 %).
+    # return noise, so N = 1e5 (max error 4 % over 20 seeds) instead of N = 1e4 (median 5.4 %).
     task = Bandit(TARGET, steps=steps, random_length=random_length)
     learner = StepENAC(_Linear(2), THETA, GaussianActionNoise(1, SIGMA), n_episodes=100_000, learn_exploration=True)
     w = learner.gradient(rollout(learner, task, np.random.default_rng(7)))
@@ -309,7 +309,7 @@ def test_optimal_baseline_formula_and_discounted_enac_regression():
     psi = np.hstack(
         [episode_scores(enac.controller, THETA, enac.explorer, ep, np.tile(discount, (9, 1))), np.ones((9, 1))]
     )
-    coef = np.linalg.lstsq(psi, returns, rcond=None)[0]  # spec §2.4 with gamma^t inside psi and R
+    coef = np.linalg.lstsq(psi, returns, rcond=None)[0]  # [PS08] eNAC with gamma^t inside psi and R
     np.testing.assert_allclose(enac.gradient(ep), coef[:-1], rtol=1e-10)
     np.testing.assert_allclose(enac.baseline, coef[-1], rtol=1e-10)
 
