@@ -222,3 +222,20 @@ def test_two_concurrent_resumes_leave_the_uninterrupted_numbers(reference, tmp_p
         assert code == 0 or "is being written by another policysearch process" in err
     assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
     assert state_jobs(run_dir) == state_jobs(ref.run_dir)
+
+
+def test_a_run_directory_of_version_0_1_still_resumes(reference, tmp_path):
+    """0.1 wrote no [provenance] and gave step-based learners their action noise as initial_std."""
+    import tomllib
+
+    ref, _ = reference
+    run_dir = interrupted_copy(ref, tmp_path)
+    config = tomllib.loads((run_dir / "config.toml").read_text())
+    del config["provenance"]
+    for setting in config["settings"]:
+        if "exploration_std" in setting:
+            setting["initial_std"] = setting.pop("exploration_std")
+    (run_dir / "config.toml").write_text(tomli_w.dumps(config))
+    resume(run_dir, show_progress=False)
+    assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
+    assert load_run(run_dir).config.setting("reinforce").exploration_std == 1.0

@@ -209,8 +209,25 @@ def load_preset(name: str) -> ExperimentConfig:
     return ExperimentConfig.from_dict(tomllib.loads(text))
 
 
-def load_config(path: str | Path) -> ExperimentConfig:
-    """An experiment from a TOML file of the preset format; errors name the file."""
+def _upgrade_run_config(data: dict) -> dict:
+    """A run directory's config.toml written by policysearch 0.1 (no ``[provenance]``), in
+    today's form: step-based learners took their action-noise std from ``initial_std``."""
+    from policysearch.experiments.registry import STEP_LEARNERS
+
+    settings = []
+    for raw in data.get("settings", []):
+        raw = dict(raw)
+        if raw.get("optimizer") in STEP_LEARNERS and "exploration_std" not in raw and "initial_std" in raw:
+            raw["exploration_std"] = raw.pop("initial_std")
+        settings.append(raw)
+    return {**data, "settings": settings}
+
+
+def load_config(path: str | Path, run_directory: bool = False) -> ExperimentConfig:
+    """An experiment from a TOML file of the preset format; errors name the file.
+
+    ``run_directory``: the file is a run's ``config.toml``, perhaps from an older version
+    (upgraded, so its run can still be resumed and reported)."""
     from policysearch.errors import PolicySearchError
 
     try:
@@ -222,6 +239,8 @@ def load_config(path: str | Path) -> ExperimentConfig:
         raise PolicySearchError(f"{path}: invalid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
         raise PolicySearchError(f"{path}: not a UTF-8 text file (TOML expected): {exc}") from None
+    if run_directory and "provenance" not in data:
+        data = _upgrade_run_config(data)
     try:
         return ExperimentConfig.from_dict(data)
     except (TypeError, ValueError) as exc:

@@ -51,7 +51,7 @@ def read_config(run_dir: Path) -> ExperimentConfig:
         raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory: it has no config.toml "
                                 "(give a directory that policysearch run or reproduce wrote)")
     try:
-        return load_config(run_dir / "config.toml")
+        return load_config(run_dir / "config.toml", run_directory=True)
     except PolicySearchError as exc:
         raise PolicySearchError(f"{str(run_dir)!r} is not a readable run directory: {exc}") from None
 
