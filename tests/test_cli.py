@@ -182,3 +182,14 @@ def test_summary_renders_the_run_size(tmp_path):
     result = run(config, tmp_path, show_progress=False)
     summary = result.summary_path.read_text()
     assert "2 repetitions of 3 iterations" in summary and "{repetitions}" not in summary
+
+
+def test_report_docs_copies_the_overview_it_just_drew(tmp_path, capsys):
+    assert main(["run", "--iterations", "2", "--repetitions", "1", "--name", "tiny", "--output", str(tmp_path / "runs"),
+                 "--no-progress"]) == 0
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    (run_dir / "figures" / "tiny.png").unlink()
+    assert main(["report", str(run_dir), "--docs", str(tmp_path / "docs")]) == 0
+    copied = tmp_path / "docs" / "tiny_overview.png"
+    assert copied.read_bytes() == (run_dir / "figures" / "tiny.png").read_bytes()  # redrawn, then copied
+    assert f"copied:  {copied}" in capsys.readouterr().out
