@@ -147,11 +147,12 @@ def make_optimizer(name: str, options: dict, dim: int, initial_mean, initial_std
     ``exploration`` and ``exploration_options`` choose the explorer)."""
     if family(name) == "step-based":
         if initial_std is not None:
-            raise ValueError(f"optimizer {name!r} explores in action space: give exploration_std (the action noise), "
-                             "not initial_std or initial_variance")
+            raise ValueError(f"optimizer {name!r} explores in action space: give exploration_std (the action noise; "
+                             "CLI --exploration-std), not initial_std or initial_variance (--std, --variance)")
         return _make_step_learner(name, dict(options), dim, initial_mean, exploration_std, task)
     if initial_std is None:
-        raise ValueError(f"optimizer {name!r} searches parameter space: give initial_std or initial_variance")
+        raise ValueError(f"optimizer {name!r} searches parameter space: give initial_std or initial_variance "
+                         "(CLI --std, --variance)")
     if exploration_std is not None:
         raise ValueError(f"exploration_std is the action noise of step-based learners; optimizer {name!r} "
                          "explores in parameter space with initial_std")
