@@ -1,5 +1,6 @@
-"""Controllers (deterministic, flat parameters) and the explorers that make them stochastic
-policies with log-likelihood scores. They know nothing of tasks or learning."""
+"""Controllers (deterministic, flat parameters: linear, MLP and the recurrent Jordan network) and
+the explorers that make them stochastic policies with log-likelihood scores. They know nothing of
+tasks or learning."""
 
 from policysearch.policies.controllers import LinearController, MLPController
 from policysearch.policies.explorers import (
@@ -8,7 +9,8 @@ from policysearch.policies.explorers import (
     HeldActionNoise,
     StateDependentExploration,
 )
+from policysearch.policies.recurrent import JordanController
 from policysearch.policies.stochastic import StochasticPolicy, episode_scores
 
-__all__ = ["EXPLORERS", "GaussianActionNoise", "HeldActionNoise", "LinearController", "MLPController",
-           "StateDependentExploration", "StochasticPolicy", "episode_scores"]
+__all__ = ["EXPLORERS", "GaussianActionNoise", "HeldActionNoise", "JordanController", "LinearController",
+           "MLPController", "StateDependentExploration", "StochasticPolicy", "episode_scores"]
