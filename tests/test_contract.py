@@ -58,6 +58,17 @@ def test_gym_step_task_gives_the_batched_cartpole_episodes_bit_for_bit():
     assert ep.terminated.any() and ep.truncated.any()  # both endings occur, so the comparison means something
 
 
+def test_any_gymnasium_environment_is_a_step_task():
+    task = GymStepTask("Pendulum-v1")  # max_episode_steps 200: every episode is truncated, none fails
+    learner = StepREINFORCE(task.controller, np.zeros(task.controller.n_params), GaussianActionNoise(1, 0.5), n_episodes=3)
+    rng = np.random.default_rng(0)
+    episodes = task.run(learner.ask(rng), 3, rng)
+    assert episodes.observations.shape == (3, 200, 3) and episodes.truncated.all() and not episodes.terminated.any()
+    np.testing.assert_allclose(episodes.returns, episodes.rewards.sum(axis=1))
+    learner.tell(episodes)
+    assert learner.iteration == 1
+
+
 def test_episodes_are_checked_at_the_boundary():
     ep = CartPoleBalance().run(pushing(0.0), 2, np.random.default_rng(0))
     check_episodes(ep, 2)

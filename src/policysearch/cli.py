@@ -182,7 +182,8 @@ def _list() -> None:
     print("presets:      " + ", ".join(preset_names()))
     print("tasks:        " + ", ".join(TASKS))
     print("optimizers:   " + ", ".join(OPTIMIZERS))
-    print("step-based:   " + ", ".join(STEP_LEARNERS) + " (cart-pole; --option exploration=" + "|".join(EXPLORERS) + ")")
+    print("step-based:   " + ", ".join(STEP_LEARNERS) + " (step tasks: cart-pole; --exploration-std S, "
+          "--option exploration=" + "|".join(EXPLORERS) + ")")
 
 
 def _headline(result) -> list[str]:
