@@ -14,9 +14,9 @@ _EXPORTS = {
     "preset_names": "config",
     "quick_version": "config",
     "make_backend": "backends",
-    "RunResult": "runner",
-    "SettingResult": "runner",
-    "load_run": "runner",
+    "RunResult": "results",
+    "SettingResult": "results",
+    "load_run": "results",
     "resume": "runner",
     "run": "runner",
 }
