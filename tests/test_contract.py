@@ -15,7 +15,16 @@ from policysearch.experiments import ExperimentConfig, Setting, run
 from policysearch.experiments import registry
 from policysearch.policies import GaussianActionNoise, LinearController, StochasticPolicy
 from policysearch.search.step_based import StepREINFORCE
-from policysearch.tasks import CARTPOLE_ENV_ID, CartPoleBalance, CartPoleConfig, Episodes, GymStepTask, StepTask, lqr_weights
+from policysearch.tasks import (
+    CARTPOLE_ENV_ID,
+    CartPoleBalance,
+    CartPoleBalanceEnv,
+    CartPoleConfig,
+    Episodes,
+    GymStepTask,
+    StepTask,
+    lqr_weights,
+)
 from policysearch.tasks.base import check_episodes
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "policysearch"
@@ -50,8 +59,7 @@ def test_gym_step_task_gives_the_batched_cartpole_episodes_bit_for_bit():
 
     ep = gym_task.run(policy(np.random.default_rng(1)), 6, np.random.default_rng(0))
     seeds = np.random.default_rng(0).integers(0, 2**31, size=6)  # the resets GymStepTask made
-    initial = np.concatenate([gym_task._envs[i].unwrapped.__class__(CartPoleConfig()).reset(seed=int(s))[1]["state"][None]
-                              for i, s in enumerate(seeds)])
+    initial = np.stack([CartPoleBalanceEnv().reset(seed=int(s))[1]["state"] for s in seeds])
     batched = CartPoleBalance().run(policy(np.random.default_rng(1)), 6, None, initial=initial)
     for name in ("observations", "actions", "rewards", "alive", "terminated", "truncated", "returns"):
         np.testing.assert_array_equal(getattr(ep, name), getattr(batched, name), err_msg=name)

@@ -190,10 +190,12 @@ def _headline(result) -> list[str]:
     """The first lines a person reads: each setting's final return and divergences."""
     import numpy as np
 
+    from policysearch.experiments.results import final_returns
+
     width = max([len("setting"), *map(len, result.results)])
     rows = [f"{'setting':<{width}} {'repetitions':>11} {'iterations':>10} {'final return (median)':>22} {'diverged':>9}"]
     for key, res in result.results.items():
-        final = res.mean_return[:, -1][res.diverged_at < 0]
+        final = final_returns(res)  # the last finished iteration; NaN for diverged repetitions
         final = final[np.isfinite(final)]
         median = f"{np.median(final):.4g}" if final.size else "n/a"
         rows.append(f"{key:<{width}} {res.setting.repetitions:>11} {res.mean_return.shape[1]:>10} {median:>22} "

@@ -129,7 +129,8 @@ class MLPController(_FlatController):
         b2 = params[:, o[3] : o[4]] if self.bias else None
         return w1, b1, w2, b2
 
-    def _forward(self, p: np.ndarray, o: np.ndarray):
+    def forward(self, p: np.ndarray, o: np.ndarray):
+        """``(outputs (N, O), hidden (N, H), W2 (1|N, O, H))`` for checked ``p (1|N, P)`` and ``o (N, I)``."""
         w1, b1, w2, b2 = self.unpack(p)
         z = _contract(w1, o)
         hidden = np.tanh(z + b1 if b1 is not None else z)
@@ -139,7 +140,7 @@ class MLPController(_FlatController):
     def __call__(self, params, obs) -> np.ndarray:
         """Actions ``(N, n_outputs)`` for ``params (P,)`` or ``(N, P)`` and ``obs (N, n_inputs)``."""
         p, o = self._check(params, obs)
-        return self._forward(p, o)[0]
+        return self.forward(p, o)[0]
 
     def jacobian(self, params, obs) -> np.ndarray:
         """``d a / d params`` ``(N, n_outputs, n_params)`` by the chain rule through tanh.
@@ -148,7 +149,7 @@ class MLPController(_FlatController):
         ``d a_k/d W1_ji = W2_kj (1 - h_j^2) o_i``, ``d a_k/d b1_j = W2_kj (1 - h_j^2)``.
         """
         p, o = self._check(params, obs)
-        _, hidden, w2 = self._forward(p, o)
+        _, hidden, w2 = self.forward(p, o)
         n, n_h, n_in, n_out = o.shape[0], self.n_hidden, self.n_inputs, self.n_outputs
         off = self._offsets
         back = np.broadcast_to(w2 * (1.0 - hidden**2)[:, None, :], (n, n_out, n_h))  # d a_k / d z_j

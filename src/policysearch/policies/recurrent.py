@@ -48,13 +48,9 @@ class JordanController:
         return np.zeros((n, self.n_outputs))
 
     def _layers(self, params, obs, state):
-        """``(y, h, a, u)`` of one step for ``obs (N, I)`` and ``state (N, O)``."""
-        u = np.hstack([np.asarray(obs, dtype=float), np.asarray(state, dtype=float)])
-        p, u = self._net._check(params, u)
-        w1, b1, w2, b2 = self._net.unpack(p)
-        z = np.einsum("nhi,ni->nh", w1, u) + (b1 if b1 is not None else 0.0)
-        h = np.tanh(z)
-        a = np.einsum("noh,nh->no", w2, h) + (b2 if b2 is not None else 0.0)
+        """``(y, h, a, u)`` of one step for ``obs (N, I)`` and ``state (N, O)``: the feed-forward net on ``u = [o, state]``."""
+        p, u = self._net._check(params, np.hstack([np.asarray(obs, dtype=float), np.asarray(state, dtype=float)]))
+        a, h, _ = self._net.forward(p, u)
         return (np.tanh(a) if self.output == "tanh" else a), h, a, u
 
     def step(self, params, obs, state) -> tuple[np.ndarray, np.ndarray]:
