@@ -1,6 +1,7 @@
 """policysearch: learning robot skills by policy search over movement primitives.
 
-Importing the package registers its gymnasium environments (``policysearch/CartPoleBalance-v0``)
+Importing the package registers its gymnasium environments (``policysearch/CartPoleBalance-v0``,
+``policysearch/BallBouncing-v0``)
 by entry point, without importing the simulators themselves.
 """
 
@@ -11,7 +12,8 @@ try:
 except _metadata.PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0+unknown"
 
-GYM_ENVIRONMENTS = {"policysearch/CartPoleBalance-v0": "policysearch.tasks.cartpole_env:CartPoleBalanceEnv"}
+GYM_ENVIRONMENTS = {"policysearch/CartPoleBalance-v0": "policysearch.tasks.cartpole_env:CartPoleBalanceEnv",
+                    "policysearch/BallBouncing-v0": "policysearch.tasks.ball_bouncing_env:BallBouncingEnv"}
 
 
 def _register_environments() -> None:

@@ -56,6 +56,8 @@ FUNCTION_NAMES = ("sphere", "ellipsoid", "rosenbrock", "rastrigin")  # policysea
 TASKS = LazyRegistry({
     "ball-throw": "policysearch.tasks.ball_throw:BallThrow",
     "cart-pole": "policysearch.tasks.cartpole:CartPoleBalance",
+    "ball-bouncing": "policysearch.tasks.ball_bouncing:BallBouncing",
+    "ball-bouncing-hits": "policysearch.tasks.ball_bouncing_steps:BallBouncingHits",
     **{name: f"policysearch.tasks.functions:{name.capitalize()}" for name in FUNCTION_NAMES},
 })
 OPTIMIZERS = LazyRegistry({

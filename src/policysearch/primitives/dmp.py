@@ -97,18 +97,26 @@ class DMP:
         h = 0.5 / (self.width_scale * np.diff(c) ** 2)
         return np.append(h, h[-1])
 
-    def phase(self) -> np.ndarray:
-        """Phase ``x_t`` for t = 0..T-1, ``(T,)``, by the Euler step ``x <- x - rate x dt``."""
-        return (1.0 - self.phase_rate * self.dt) ** np.arange(self.n_steps)
+    def phase(self, tau=None, n_steps: int | None = None) -> np.ndarray:
+        """Phase ``x_t`` for t = 0..n_steps-1 (default ``self.n_steps``), by the Euler step
+        ``x <- x - rate x dt``: ``(T,)``, or ``(N, T)`` for a per-row ``tau (N,)``."""
+        steps = np.arange(self.n_steps if n_steps is None else n_steps)
+        if tau is None:
+            return (1.0 - self.phase_rate * self.dt) ** steps
+        rate = self.alpha_x * tau if self.formulation == "homework" else self.alpha_x / tau
+        return (1.0 - rate[:, None] * self.dt) ** steps
 
-    def features(self) -> np.ndarray:
-        """Normalised, phase-gated basis ``x psi_i(x) / sum_j psi_j(x)``, shape ``(T, K)``.
+    def features(self, tau=None, n_steps: int | None = None) -> np.ndarray:
+        """Normalised, phase-gated basis ``x psi_i(x) / sum_j psi_j(x)``, shape ``(T, K)``, or
+        ``(N, T, K)`` for a per-row ``tau (N,)`` (the centres stay where ``self.tau`` puts them,
+        so another tau replays the same path faster or slower). ``n_steps`` beyond the horizon
+        continues the decaying phase (the movement settles at its goal).
 
         The forcing term is ``features @ w`` (times ``g - y0`` for ``"ijspeert"``).
         """
-        x = self.phase()[:, None]
+        x = self.phase(tau, n_steps)[..., None]
         psi = np.exp(-self.widths() * (x - self.centers()) ** 2)
-        return x * psi / psi.sum(axis=1, keepdims=True)
+        return x * psi / psi.sum(axis=-1, keepdims=True)
 
     # ---- integration ---------------------------------------------------------------
     def integrate(
@@ -117,14 +125,20 @@ class DMP:
         start: np.ndarray,
         goal: np.ndarray,
         start_velocity: np.ndarray | None = None,
+        tau=None,
+        n_steps: int | None = None,
     ) -> DMPTrajectory:
-        """Integrate the DMP for a batch of weight sets.
+        """Integrate the DMP for a batch of weight sets, from any start position and velocity.
 
         Args:
             weights: ``(N, dof, K)`` (or ``(dof, K)`` for a single set).
             start: start position ``(dof,)`` or ``(N, dof)``.
             goal: goal / attractor position ``(dof,)`` or ``(N, dof)``.
             start_velocity: ``(dof,)`` or ``(N, dof)``; zero by default.
+            tau: a per-row time constant ``(N,)`` (positive) instead of ``self.tau``: the
+                ``"homework"`` form's speed factor (2 = twice as fast), the ``"ijspeert"`` form's
+                duration factor.
+            n_steps: steps to integrate (default ``self.n_steps``); more continue past the horizon.
 
         Returns:
             Positions, velocities and accelerations, each ``(N, T, dof)``; index 0 is the
@@ -136,21 +150,33 @@ class DMP:
         g = _broadcast_state("goal", goal, n, self.n_dof)
         v0 = np.zeros_like(y0) if start_velocity is None else _broadcast_state("start_velocity", start_velocity, n, self.n_dof)
 
-        forcing = np.einsum("tk,ndk->ntd", self.features(), weights)  # (N, T, dof)
+        steps = self.n_steps if n_steps is None else int(n_steps)
+        if steps < 1:
+            raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
+        if tau is None:
+            features = self.features() if steps == self.n_steps else self.features(n_steps=steps)
+            forcing = np.einsum("tk,ndk->ntd", features, weights)  # (N, T, dof)
+            tau = self.tau
+        else:
+            tau = np.asarray(tau, dtype=float)
+            if tau.shape != (n,) or not np.all(np.isfinite(tau)) or np.any(tau <= 0):
+                raise ValueError(f"tau must be {n} positive numbers (one per row of weights), got shape {tau.shape}")
+            forcing = np.einsum("ntk,ndk->ntd", self.features(tau, steps), weights)
+            tau = tau[:, None]
         if self.formulation == "ijspeert":
             forcing = forcing * (g - y0)[:, None, :]
 
-        shape = (n, self.n_steps, self.n_dof)
+        shape = (n, steps, self.n_dof)
         pos, vel, acc = np.empty(shape), np.empty(shape), np.empty(shape)
         pos[:, 0], vel[:, 0] = y0, v0
-        tau, alpha, beta, dt = self.tau, self.alpha, self.beta, self.dt
-        for t in range(self.n_steps):
+        alpha, beta, dt = self.alpha, self.beta, self.dt
+        for t in range(steps):
             y, v = pos[:, t], vel[:, t]
             if self.formulation == "homework":
                 acc[:, t] = tau**2 * (alpha * (beta * (g - y) - v / tau) + forcing[:, t])
             else:
                 acc[:, t] = (alpha * (beta * (g - y) - tau * v) + forcing[:, t]) / tau**2
-            if t + 1 < self.n_steps:
+            if t + 1 < steps:
                 vel[:, t + 1] = v + acc[:, t] * dt
                 pos[:, t + 1] = y + vel[:, t + 1] * dt
         return DMPTrajectory(pos, vel, acc)
