@@ -24,6 +24,8 @@ from policysearch.experiments.backends import (
 )
 from policysearch.experiments.seeding import sample_seeds, search_rng
 from policysearch.policies.controllers import LinearController
+from policysearch.tasks.ball_bouncing import BallBouncing
+from policysearch.tasks.ball_bouncing_steps import BallBouncingHits
 from policysearch.tasks.ball_throw import BallThrow
 from policysearch.tasks.base import evaluate_seeded
 from policysearch.tasks.cartpole import CartPoleBalance, lqr_weights
@@ -140,6 +142,20 @@ def test_process_pool_returns_what_local_evaluation_returns_for_any_chunking(poo
     assert np.array_equal(pool.evaluate(task, thetas, seeds), CartPoleBalance().evaluate_seeded(thetas, seeds))
 
 
+def mujoco_tasks():
+    """A batch for each MuJoCo task form; the hit-by-hit one with seeded wind on the ball."""
+    bouncing, hits = BallBouncing(n_steps=1500), BallBouncingHits(ball="yz", velocity_noise=0.02, max_hits=5)
+    rng = np.random.default_rng(8)
+    return [(bouncing, 0.02 * rng.standard_normal((6, bouncing.dim))), (hits, 0.002 * rng.standard_normal((6, hits.dim)))]
+
+
+def test_mujoco_tasks_give_the_local_numbers_on_the_process_pool(pool, monkeypatch):
+    monkeypatch.setattr(pool, "cost_model", lambda task: (0.0, 0.01))  # several chunks: rows split across workers
+    for task, thetas in mujoco_tasks():
+        seeds = sample_seeds(0, 1, 2, len(thetas))
+        assert np.array_equal(pool.evaluate(task, thetas, seeds), evaluate_seeded(task, thetas, seeds))
+
+
 def test_measured_chunk_costs_drive_the_next_plan(pool, monkeypatch):
     from policysearch.experiments import backends
 
@@ -245,6 +261,13 @@ def test_ray_backend_gives_the_local_numbers_bit_for_bit(ray_cluster, local_run,
     result = run(mixed_config(), tmp_path, show_progress=False, backend="ray", parallel=parallel)
     assert run_files(result) == run_files(local_run)
     assert ray_cluster.is_initialized()  # a cluster the backend did not start is left running
+
+
+def test_mujoco_tasks_give_the_local_numbers_on_ray(ray_cluster):
+    backend = RayBackend(workers=2, cost_model=lambda task: (0.0, 0.01))
+    for task, thetas in mujoco_tasks():
+        seeds = sample_seeds(0, 1, 2, len(thetas))
+        assert np.array_equal(backend.evaluate(task, thetas, seeds), evaluate_seeded(task, thetas, seeds))
 
 
 def test_ray_retries_a_killed_worker_and_gets_the_same_numbers(ray_cluster, tmp_path):

@@ -103,3 +103,40 @@ def test_bad_inputs():
         fit_weights(dmp, np.zeros((100, 2)), regularization=-1.0)
     with pytest.raises(ValueError, match=r"\(100, 2\)"):
         fit_weights(dmp, np.zeros((50, 2)))
+
+
+@pytest.mark.parametrize("formulation", ["homework", "ijspeert"])
+def test_per_row_tau_equal_to_the_dmps_own_gives_the_same_trajectory(formulation):
+    dmp = DMP(n_dof=2, n_basis=5, tau=1.3, formulation=formulation)
+    w = np.random.default_rng(5).normal(0, 50, (3, 2, 5))
+    own = dmp.integrate(w, [0.1, -0.2], [0.5, 0.4], start_velocity=[1.0, -1.0])
+    per_row = dmp.integrate(w, [0.1, -0.2], [0.5, 0.4], start_velocity=[1.0, -1.0], tau=np.full(3, 1.3))
+    np.testing.assert_allclose(per_row.position, own.position, rtol=0, atol=1e-12)
+
+
+def test_a_per_row_speed_factor_replays_the_path_faster():
+    # homework form: tau is a speed factor; tau = 2 over n steps traces tau = 1's path of 2n steps,
+    # to the Euler error, which halves with dt
+    w = np.random.default_rng(6).normal(0, 100, (1, 1, 6))
+
+    def deviation(dt):
+        n = round(1.0 / dt)
+        dmp = DMP(n_dof=1, n_basis=6, n_steps=2 * n, dt=dt)
+        slow = dmp.integrate(w, [0.0], [1.0], tau=np.array([1.0])).position[0, ::2, 0]
+        fast = dmp.integrate(w, [0.0], [1.0], tau=np.array([2.0]), n_steps=n).position[0, :, 0]
+        return np.max(np.abs(fast - slow))
+
+    coarse, fine = deviation(4e-4), deviation(2e-4)
+    assert fine < 1e-2
+    assert fine / coarse == pytest.approx(0.5, abs=0.05)
+
+
+def test_integrating_past_the_horizon_continues_the_movement_and_settles_at_the_goal():
+    dmp = DMP(n_dof=1, n_basis=5)
+    w = np.random.default_rng(7).normal(0, 100, (1, 1, 5))
+    short = dmp.integrate(w, [0.0], [0.3], start_velocity=[2.0])
+    long = dmp.integrate(w, [0.0], [0.3], start_velocity=[2.0], n_steps=400)
+    np.testing.assert_array_equal(long.position[:, :100], short.position)
+    assert abs(long.position[0, -1, 0] - 0.3) < 1e-3
+    with pytest.raises(ValueError, match="tau must be 1 positive numbers"):
+        dmp.integrate(w, [0.0], [0.3], tau=np.array([-1.0]))

@@ -1,4 +1,5 @@
-"""The ``policysearch`` command: reproduce a named preset, or run one experiment from flags."""
+"""The ``policysearch`` command: reproduce a named preset, run one experiment from flags, or
+render a learned policy into a video."""
 
 from __future__ import annotations
 
@@ -122,8 +123,65 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--docs", metavar="DIR", help="also copy the overview figure to DIR/<name>_overview.png "
                         "(how docs/figures/ is made: policysearch report RUN --docs docs/figures)")
 
+    ren = sub.add_parser("render", help="draw a learned policy into an MP4 or GIF video (offscreen)",
+                         description="Draw a run directory's learned policy, or a parameter vector on a task, into a "
+                         "video in simulated real time: policysearch render RUN_DIR [-o OUT], or "
+                         "policysearch render --task NAME --params FILE -o OUT.")
+    ren.add_argument("run_dir", nargs="?", metavar="RUN_DIR", help="a run directory written by reproduce or run")
+    ren.add_argument("-o", "--output", metavar="OUT", help="the video, .mp4 or .gif (default with RUN_DIR: "
+                     "RUN_DIR/videos/<setting>-<which>.mp4)")
+    ren.add_argument("--which", choices=["final", "best"], default="final", help="final: the search mean after the "
+                     "last finished iteration (default); best: the mean of the iteration with the highest mean return")
+    ren.add_argument("--setting", metavar="KEY", help="which setting of RUN_DIR (default: the first)")
+    ren.add_argument("--repetition", type=int, default=0, metavar="R", help="which repetition of the setting (default 0)")
+    ren.add_argument("--fps", type=_positive_int, default=30, metavar="N", help="frames per simulated second (default 30)")
+    ren.add_argument("--size", type=_size, default=(640, 480), metavar="WxH", help="frame size in pixels (default 640x480)")
+    ren.add_argument("--task", choices=sorted(TASKS), help="instead of RUN_DIR: draw this task with --params")
+    ren.add_argument("--task-option", action="append", metavar="KEY=VALUE", help="task constructor option, repeatable")
+    ren.add_argument("--params", metavar="FILE", help="with --task: the parameter vector, .npy, .json (a list of "
+                     "numbers) or .txt (whitespace-separated numbers)")
+
     sub.add_parser("list", help="list presets, tasks and optimizers", description="List what the other commands accept.")
     return parser
+
+
+def _size(text: str) -> tuple[int, int]:
+    width, sep, height = text.lower().partition("x")
+    try:
+        size = (int(width), int(height)) if sep else None
+    except ValueError:
+        size = None
+    if size is None or min(size) < 2:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, each at least 2 (e.g. 640x480), got {text!r}")
+    return size
+
+
+def _render(args) -> int:
+    """``policysearch render``: a run directory's policy, or ``--task`` with ``--params``."""
+    from policysearch import rendering
+
+    if (args.run_dir is None) == (args.task is None):
+        raise ValueError("render takes either a RUN_DIR or --task NAME --params FILE -o OUT")
+    if args.task is not None:
+        from policysearch.experiments.registry import make_task
+
+        unused = [flag for flag, given in (("--which", args.which != "final"), ("--setting", args.setting),
+                                           ("--repetition", args.repetition)) if given]
+        if unused or not args.params or not args.output:
+            raise ValueError("render --task NAME needs --params FILE and -o OUT" +
+                             (f"; {', '.join(unused)} only apply to a RUN_DIR" if unused else ""))
+        task = make_task(args.task, _key_values(args.task_option, "--task-option"))
+        theta, out = rendering.load_params(args.params), args.output
+    else:
+        if args.params or args.task_option:
+            raise ValueError("--params and --task-option go with --task NAME, not with a RUN_DIR")
+        task, theta = rendering.policy_from_run(args.run_dir, args.which, args.setting, args.repetition)
+        key = args.setting or rendering.first_setting(args.run_dir)
+        out = args.output or rendering.video_path(args.run_dir, key, args.which, args.repetition)
+    width, height = args.size
+    count = rendering.render(task, theta, out, fps=args.fps, width=width, height=height)
+    print(f"video:   {out} ({count} frames at {args.fps} fps)")
+    return 0
 
 
 RUN_DEFAULTS = {"name": "run", "task": "ball-throw", "optimizer": "policy-gradient", "std": 5.0}
@@ -182,7 +240,7 @@ def _list() -> None:
     print("presets:      " + ", ".join(preset_names()))
     print("tasks:        " + ", ".join(TASKS))
     print("optimizers:   " + ", ".join(OPTIMIZERS))
-    print("step-based:   " + ", ".join(STEP_LEARNERS) + " (step tasks: cart-pole; --exploration-std S, "
+    print("step-based:   " + ", ".join(STEP_LEARNERS) + " (step tasks: cart-pole, ball-bouncing-hits; --exploration-std S, "
           "--option exploration=" + "|".join(EXPLORERS) + ")")
 
 
@@ -207,6 +265,8 @@ def _execute(args) -> int:
     if args.command == "list":
         _list()
         return 0
+    if args.command == "render":
+        return _render(args)
     from policysearch.experiments import load_preset, run
     from policysearch.experiments.config import quick_version
 

@@ -139,12 +139,13 @@ class BallBouncingHits:
         velocity[..., self.joint_index] = own.velocity
         return DMPTrajectory(position, velocity, np.zeros_like(velocity))
 
-    def hit(self, states: np.ndarray, actions: np.ndarray):
+    def hit(self, states: np.ndarray, actions: np.ndarray, segments: list | None = None):
         """Simulate one hit of each row: ``states (n, nstate)`` at an apex, ``actions (n, action_dim)``.
 
         Returns ``(next_states (n, nstate), rewards (n,), up (n,) bool, failed (n,) bool)``: the
         state at the next apex (or at the window's end), the hit's reward, whether the ball is still
-        up, and whether the simulation became unstable.
+        up, and whether the simulation became unstable. A list given as ``segments`` receives each
+        row's states up to that point ``(steps_i, nstate)`` (for drawing).
         """
         trajectory = self.movement(states, actions)
         segment = self.physics.sim.rollout(states, self.physics.controls(trajectory))
@@ -167,6 +168,8 @@ class BallBouncingHits:
         w = self.weights
         rewards = -w.joints * joints - w.landing * landing - w.apex * np.linalg.norm(q - TARGET, axis=1) + w.hit * up
         rewards[failed] = self.failure_reward
+        if segments is not None:
+            segments.extend(segment[i, : end[i] + 1] for i in rows)
         return next_states, rewards, up & ~failed, failed
 
     def perturb(self, states: np.ndarray, rngs) -> np.ndarray:
@@ -223,3 +226,25 @@ class BallBouncingHits:
         thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
         seeds = (rng if rng is not None else np.random.default_rng(0)).integers(0, 2**31, size=thetas.shape[0])
         return self.evaluate_seeded(thetas, seeds)
+
+    def frames(self, theta, *, width: int = 640, height: int = 480, fps: int = 30, seed: int = 0, camera: str = "side"):
+        """RGB frames ``(height, width, 3)`` uint8 of one episode of the deterministic controller with
+        parameters ``theta (dim,)``, one per ``1/fps`` s; ``seed`` draws the wind, if any."""
+        from policysearch.tasks.mujoco_core import FrameRenderer
+
+        theta = as_batch("theta", theta, (self.dim,))
+        rng, states, segments = np.random.default_rng(seed), self._release[None], []
+        for _ in range(self.max_hits):
+            actions = self.controller(theta, self.observe(states))
+            states, _, up, _ = self.hit(states, actions, segments)
+            states = self.perturb(states, [rng])
+            if not up[0]:
+                break
+        trajectory = np.concatenate(segments)
+        every = max(1, int(round(1.0 / (fps * self.physics.timestep))))
+        renderer = FrameRenderer(self.model_path, width, height, camera)
+        try:
+            for t in range(0, len(trajectory), every):
+                yield renderer.frame(trajectory[t])
+        finally:
+            renderer.close()

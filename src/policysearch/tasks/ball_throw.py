@@ -24,6 +24,9 @@ from policysearch._validation import as_batch, check_positive, finite_or_minus_i
 from policysearch.primitives.dmp import DMP
 
 
+BALL_COLOUR, TARGET_COLOUR = "#ff7f0e", "#d62728"  # the video's (frames) colours: matplotlib C1 and C3
+
+
 @dataclass(frozen=True)
 class ThrowTrajectory:
     """One or more simulated throws. Arrays have a leading batch axis ``N`` and time ``T``.
@@ -191,6 +194,31 @@ class BallThrow:
         ax.set_ylabel("y (m)")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)  # beside, not on, the arm
+
+    def frames(self, theta, *, width: int = 640, height: int = 480, fps: float = 30):
+        """Video frames of the throw of ``theta (dim,)``: ``(height, width, 3)`` uint8 RGB arrays,
+        one every ``1/fps`` s of simulated time from 0 to the last step, ``(n_steps - 1) dt`` s
+        (each shows the nearest simulation step). Drawn at equal scale in metres: the arm (base,
+        elbow, hand), the ball (in the hand up to release, then in flight) and the target."""
+        from policysearch.tasks import drawing
+
+        traj = self.rollout(theta)
+        hand, ball, q1 = traj.hand[0], traj.ball[0], traj.actual[0, :, 0]
+        elbow = self.link_lengths[0] * np.stack([np.sin(q1), np.cos(q1)], axis=-1)
+        reach = float(self.link_lengths.sum())
+        far = 4 * max(reach, float(np.abs(self.goal).max()))  # a wild throw leaves the view, not shrinks the arm
+        fig, ax = drawing.canvas(width, height, np.vstack([[[-reach, -reach], [reach, reach]], self.goal[None],
+                                                           np.clip(ball, -far, far)]))
+        u = drawing.scale(height)
+        ax.plot(*self.goal, "*", color=TARGET_COLOUR, ms=22 * u)
+        (arm,) = ax.plot([], [], "-o", color="0.25", lw=5 * u, ms=8 * u, solid_capstyle="round")
+        (ball_dot,) = ax.plot([], [], "o", color=BALL_COLOUR, ms=14 * u)
+        clock = drawing.clock(ax, height)
+        for t, i in drawing.frame_steps((self.n_steps - 1) * self.dt, self.dt, fps):
+            arm.set_data([0.0, elbow[i, 0], hand[i, 0]], [0.0, elbow[i, 1], hand[i, 1]])
+            ball_dot.set_data([ball[i, 0]], [ball[i, 1]])
+            clock.set_text(f"t = {t:.2f} s" + ("" if i <= self.release_step + 1 else ", released"))
+            yield drawing.rgb(fig)
 
     def _build_affine_response(self) -> None:
         basis = np.vstack([np.zeros(self.dim), np.eye(self.dim)])

@@ -25,14 +25,15 @@
     <global offwidth="1280" offheight="960"/>
   </visual>
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.85" rgb2="0.15 0.2 0.3" width="256" height="256"/>
     <texture name="grid" type="2d" builtin="checker" width="256" height="256" rgb1=".85 .87 .9" rgb2=".75 .78 .82"/>
     <material name="floor" texture="grid" texrepeat="8 8"/>
   </asset>
   <worldbody>
     <light name="top" pos="0 -0.5 1.5" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" pos="0 0 -1.6" size="3 3 0.1" material="floor"/>
-    <camera name="side" pos="1.6 -0.45 -0.55" xyaxes="0 1 0 -0.2 0 1" fovy="45"/>
-    <camera name="front" pos="0 -2.2 -0.4" xyaxes="1 0 0 0 0.2 1" fovy="45"/>
+    <camera name="side" pos="0.85 -0.42 -0.72" xyaxes="0 1 0 -0.1 0 1" fovy="45"/>
+    <camera name="front" pos="0 -1.45 -0.65" xyaxes="1 0 0 0 0.15 1" fovy="45"/>
     <geom name="base" type="cylinder" pos="0 -0.245 -0.31" size="0.08 0.1" rgba="0.3 0.3 0.33 1"/>
     <body name="shoulder_yaw_link" pos="0 -0.245 -0.41" gravcomp="1">
       <joint name="shoulder_yaw" axis="0 0 1" armature="0.1"/>
