@@ -194,3 +194,39 @@ def test_velocity_noise_follows_the_episode_seeds():
     thetas = np.zeros((3, task.dim))
     a, b = task.evaluate_seeded(thetas, [1, 2, 1]), task.evaluate_seeded(thetas, [1, 2, 1])
     assert np.array_equal(a, b) and a[0] == a[2] and a[0] != a[1]
+
+
+# ---- in a run ---------------------------------------------------------------------------------------
+class ExplodingBouncing(BallBouncing):
+    """Samples far from the designed movement blow the simulation up (huge joint targets)."""
+
+    def desired(self, thetas):
+        trajectory = super().desired(thetas)
+        wild = np.abs(np.asarray(thetas)).max(axis=1) > 0.05
+        trajectory.position[wild] *= 1e3
+        return trajectory
+
+
+@pytest.mark.parametrize("backend", ["local", "processes"])
+def test_unstable_episodes_are_counted_in_the_run_summary_on_every_backend(tmp_path, monkeypatch, backend):
+    from policysearch.experiments import ExperimentConfig, Setting, registry, run
+
+    monkeypatch.setitem(registry.TASKS, "exploding-bouncing", ExplodingBouncing)
+    setting = Setting("s", task="exploding-bouncing", task_options={"n_steps": 400}, optimizer="reps",
+                      optimizer_options={"n_samples": 10}, initial_std=0.05, iterations=2, repetitions=1)
+    with pytest.warns(InstabilityWarning) as caught:
+        result = run(ExperimentConfig("u", settings=(setting,)), tmp_path, show_progress=False, backend=backend,
+                     workers=2)
+    ((kind, count),) = result.task_warnings.items()
+    assert "became unstable" in kind and count == sum(w.message.count for w in caught) > 0
+    assert f"**{count}** episode" in result.summary_path.read_text()
+
+
+def test_frames_of_a_bouncing_episode_show_the_ball_moving(hits):
+    frames = list(BallBouncingHits(max_hits=2).frames(np.zeros(hits.dim), width=96, height=72, fps=10))
+    assert len(frames) >= 7 and frames[0].shape == (72, 96, 3) and frames[0].dtype == np.uint8
+    # the ball (orange: red and green well above blue; the red racket has little green) moves on screen
+    orange = [np.argwhere((f[..., 0].astype(int) - f[..., 2] > 80) & (f[..., 1].astype(int) - f[..., 2] > 30))
+              for f in frames]
+    assert all(len(o) for o in orange[:3])
+    assert np.ptp([o[:, 0].mean() for o in orange if len(o)]) > 2  # its height on screen changes

@@ -15,3 +15,16 @@ class NonFiniteError(PolicySearchError, ValueError):
     def __init__(self, problem: str, remedy: str = "") -> None:
         super().__init__(f"{problem}; {remedy}" if remedy else problem)
         self.problem, self.remedy = problem, remedy
+
+
+class TaskWarning(RuntimeWarning):
+    """Something a task did to some of a batch's episodes that a run reports: ``kind`` says what
+    (one sentence, the same for every batch), ``count`` how many episodes. The runner adds the
+    counts up in the run directory's ``warnings.json`` and summary.md, whichever backend ran them."""
+
+    def __init__(self, kind: str, count: int = 1) -> None:
+        super().__init__(f"{kind} ({count} episode{'s' if count != 1 else ''})")
+        self.kind, self.count = kind, int(count)
+
+    def __reduce__(self):  # pickled back from worker processes
+        return type(self), (self.kind, self.count)

@@ -16,12 +16,13 @@ from __future__ import annotations
 import os
 import socket
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
 import numpy as np
 
-from policysearch.errors import PolicySearchError
+from policysearch.errors import PolicySearchError, TaskWarning
 
 BACKENDS = ("local", "processes", "ray")
 
@@ -54,14 +55,21 @@ def pin_blas_threads() -> None:
         _BLAS_PINNED = True
 
 
-def evaluate_chunk(task, thetas: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, float]:
-    """``(returns (n,), seconds)`` of one chunk; what a remote call runs."""
+def evaluate_chunk(task, thetas: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, float, list]:
+    """``(returns (n,), seconds, task warnings)`` of one chunk; what a remote call runs. The
+    task's ``TaskWarning``s travel back to be re-issued (and counted) where the run is."""
     from policysearch.tasks.base import evaluate_seeded  # here, not at the top: the CLI imports this module
 
     pin_blas_threads()
     start = time.perf_counter()
-    returns = evaluate_seeded(task, thetas, seeds)
-    return returns, time.perf_counter() - start
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", TaskWarning)
+        returns = evaluate_seeded(task, thetas, seeds)
+    seconds = time.perf_counter() - start
+    for w in caught:
+        if not isinstance(w.message, TaskWarning):
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return returns, seconds, [w.message for w in caught if isinstance(w.message, TaskWarning)]
 
 
 def call_in_worker(fn: Callable, item):
@@ -164,6 +172,9 @@ class _RemoteBackend:
         timings = self._timings.setdefault(id(task), [])
         timings.extend((b - a, r[1]) for (a, b), r in zip(chunks, results))
         del timings[:-64]  # the task's recent behaviour
+        for result in results:
+            for warning in result[2]:
+                warnings.warn(warning, stacklevel=2)
         return np.concatenate([r[0] for r in results]) if results else np.zeros(0)
 
     def cost(self, task) -> tuple[float, float] | None:

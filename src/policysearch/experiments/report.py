@@ -242,6 +242,10 @@ def summary_markdown(run) -> str:
         lines += _success_table(run)
     if run.function_table:
         lines += ["", "## Test functions", "", run.function_table.rstrip()]
+    if getattr(run, "task_warnings", None):
+        lines += ["", "## Task warnings", "", "Episodes the tasks flagged (counted over the run and its resumes, "
+                  "warnings.json):", ""]
+        lines += [f"- {kind}: **{count}** episode{'s' if count != 1 else ''}" for kind, count in run.task_warnings.items()]
     if run.figures:
         lines += ["", "## Figures", "",
                   "Mean over repetitions with its band; on a log (cost) axis the band is drawn as mean ×/÷ "

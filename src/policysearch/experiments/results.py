@@ -14,6 +14,7 @@ from policysearch.errors import PolicySearchError
 from policysearch.experiments.config import ExperimentConfig, Setting, load_config
 from policysearch.experiments.jobs import Job
 from policysearch.experiments.journal import METRIC_COLUMNS, STATE_FILE, read_state, restore_jobs
+from policysearch.experiments.rundir import read_task_warnings
 
 
 @dataclass
@@ -40,6 +41,7 @@ class RunResult:
     results: dict[str, SettingResult]
     figures: list[Path] = field(default_factory=list)
     function_table: str | None = None  # markdown, when the config asked for one
+    task_warnings: dict = field(default_factory=dict)  # {kind: episodes} from warnings.json
 
     @property
     def summary_path(self) -> Path:
@@ -82,7 +84,7 @@ def result_from_disk(run_dir: Path, config: ExperimentConfig, jobs: list[Job] | 
             setting, arrays["episodes"], arrays["mean_return"], arrays["max_return"], arrays["mean_std"], diverged_at, finals
         )
     table = (run_dir / "function_table.md").read_text() if (run_dir / "function_table.md").exists() else None
-    return RunResult(run_dir, config, results, function_table=table)
+    return RunResult(run_dir, config, results, function_table=table, task_warnings=read_task_warnings(run_dir))
 
 
 def load_run(run_dir: str | Path) -> RunResult:

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import json
 import os
 import subprocess
 import tempfile
+import warnings
 from pathlib import Path
 
-from policysearch.errors import PolicySearchError
+from policysearch.errors import PolicySearchError, TaskWarning
+
+TASK_WARNINGS_FILE = "warnings.json"  # {kind: episodes} of the tasks' TaskWarnings, over run and resumes
 
 
 def atomic_write(path: Path, data: bytes) -> None:
@@ -113,3 +117,39 @@ def locked_run_dir(run_dir: Path):
         yield
     finally:
         os.close(fd)  # closing the descriptor releases the lock
+
+
+def read_task_warnings(run_dir: Path) -> dict[str, int]:
+    """``{kind: episodes}`` of the task warnings a run (and its resumes) met; empty if none."""
+    path = Path(run_dir) / TASK_WARNINGS_FILE
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+@contextlib.contextmanager
+def counting_task_warnings(run_dir: Path):
+    """Count the ``TaskWarning``s issued inside (by local evaluation, or re-issued from workers)
+    into ``warnings.json``, shown once each at the end with its total; other warnings pass through."""
+    counts: dict[tuple[type, str], int] = {}
+    show = warnings.showwarning
+
+    def count(message, category, filename, lineno, file=None, line=None):
+        if isinstance(message, TaskWarning):
+            key = (type(message), message.kind)
+            counts[key] = counts.get(key, 0) + message.count
+        else:
+            show(message, category, filename, lineno, file, line)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", TaskWarning)
+        warnings.showwarning = count
+        try:
+            yield counts
+        finally:
+            warnings.showwarning = show
+            if counts:
+                total = read_task_warnings(run_dir)
+                for (_, kind), n in counts.items():
+                    total[kind] = total.get(kind, 0) + n
+                atomic_write(Path(run_dir) / TASK_WARNINGS_FILE, json.dumps(total, indent=1).encode())
+    for (category, kind), n in counts.items():
+        warnings.warn(category(kind, n), stacklevel=3)

@@ -36,7 +36,7 @@ from policysearch.experiments.jobs import advance, jobs_round, progress, task_fo
 from policysearch.experiments.journal import STATE_FILE, Journal, cell_key, fresh_start, read_state, restore_jobs, sort_metrics
 from policysearch.experiments.registry import optimizer_for, optimizer_options_used, task_options_used
 from policysearch.experiments.results import RunResult, SettingResult, load_run, read_config, result_from_disk
-from policysearch.experiments.rundir import atomic_write, config_toml, locked_run_dir, make_run_dir
+from policysearch.experiments.rundir import atomic_write, config_toml, counting_task_warnings, locked_run_dir, make_run_dir
 
 PARALLEL_MODES = ("auto", "jobs", "evaluations")
 __all__ = ["RunInterrupted", "RunResult", "SettingResult", "check_settings", "load_run", "resume", "rewrite_report", "run"]
@@ -172,7 +172,8 @@ def _execute(work: _Work, jobs, cells: dict) -> RunResult:
     settings, table = config.settings, config.function_table
     journal = Journal(run_dir, settings, cells)
     try:
-        _loop(work, jobs, cells, journal)
+        with counting_task_warnings(run_dir):
+            _loop(work, jobs, cells, journal)
     except (EvaluationError, NonFiniteError) as exc:
         journal.close()
         saved = f"the iterations finished before it are saved in {run_dir}{_report_partial(run_dir, config)}"

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from policysearch.errors import PolicySearchError
+from policysearch.errors import PolicySearchError, TaskWarning
 
 MODELS = Path(__file__).with_name("models")
 
@@ -34,8 +34,8 @@ class ModelError(PolicySearchError, ValueError):
     """An MJCF file that is missing or that MuJoCo cannot compile; names the file and MuJoCo's message."""
 
 
-class InstabilityWarning(RuntimeWarning):
-    """A simulated episode became unstable (non-finite or exploding state) and got the failure return."""
+class InstabilityWarning(TaskWarning):
+    """Simulated episodes became unstable (non-finite or exploding state) and got the failure return."""
 
 
 def model_file(name_or_path: str | os.PathLike) -> Path:
@@ -219,8 +219,8 @@ def unstable(states: np.ndarray, limit: float = UNSTABLE_LIMIT) -> np.ndarray:
 def warn_unstable(count: int, task: str) -> None:
     """One warning per batch that had unstable episodes (the run's summary counts them)."""
     if count:
-        warnings.warn(f"{task}: {count} simulated episode(s) became unstable (non-finite or exploding state) and were ended "
-                      "with the failure return", InstabilityWarning, stacklevel=3)
+        warnings.warn(InstabilityWarning(f"{task}: simulated episodes became unstable (non-finite or exploding "
+                                         "state) and got the failure return", count), stacklevel=3)
 
 
 def _offscreen_renderer(model, width: int, height: int):
