@@ -117,7 +117,7 @@ def test_rows_do_not_depend_on_their_batch_and_the_same_theta_gives_the_same_num
 def test_an_unstable_simulation_gets_the_failure_return_and_a_warning(task):
     wild = np.zeros(task.dim)
     wild[:35] = 1e3  # joint targets of 1000 rad: the servos spin the arm up beyond any physics
-    with pytest.warns(InstabilityWarning, match="1 simulated episode"):
+    with pytest.warns(InstabilityWarning, match=r"became unstable .* \(1 episode\)"):
         returns = task.evaluate(np.stack([wild, np.zeros(task.dim)]))
     assert returns[0] == task.failure_return and returns[1] > 4
 
