@@ -105,6 +105,14 @@ class BallBouncingPhysics:
         return states[..., self.joint_qpos], states[..., self.joint_qvel]
 
 
+def driven_joints(joints) -> tuple[tuple[str, ...], np.ndarray]:
+    """The joints a movement drives, validated, and their indices in ``JOINTS``."""
+    unknown = [j for j in joints if j not in JOINTS]
+    if unknown or not joints or len(set(joints)) != len(joints):
+        raise ValueError(f"joints must be distinct names from {JOINTS}, got {joints!r}")
+    return tuple(joints), np.array([JOINTS.index(j) for j in joints])
+
+
 def apex_mask(heights: np.ndarray, vertical_velocity: np.ndarray, min_height: float) -> np.ndarray:
     """``(N, T)`` True at the step where the ball's ``v_z`` turns from + to - (an apex), counted
     only above ``min_height`` over the racket centre (a dying ball makes many micro-bounces)."""
@@ -140,11 +148,7 @@ class BallBouncing:
                  designed_amplitude: float = 0.02, designed_period: float = 0.4, designed_phase: float = 3.93,
                  threads: int = 1) -> None:
         self.physics = BallBouncingPhysics(ball, threads)
-        unknown = [j for j in joints if j not in JOINTS]
-        if unknown or not joints or len(set(joints)) != len(joints):
-            raise ValueError(f"joints must be distinct names from {JOINTS}, got {joints!r}")
-        self.joints = tuple(joints)
-        self.joint_index = np.array([JOINTS.index(j) for j in self.joints])
+        self.joints, self.joint_index = driven_joints(joints)
         if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 2:
             raise ValueError(f"n_steps must be an integer >= 2 (physics steps per episode), got {n_steps!r}")
         self.n_steps = n_steps
@@ -245,13 +249,8 @@ class BallBouncing:
 
     def frames(self, theta, *, width: int = 640, height: int = 480, fps: int = 30, camera: str = "side"):
         """RGB frames ``(height, width, 3)`` uint8 of one episode, one per ``1/fps`` s."""
-        from policysearch.tasks.mujoco_core import FrameRenderer
+        from policysearch.tasks.mujoco_core import state_frames
 
-        states = self.simulate(np.asarray(theta, dtype=float)[None])[0]
-        every = max(1, int(round(1.0 / (fps * self.physics.timestep))))
-        renderer = FrameRenderer(self.model_path, width, height, camera)
-        try:
-            for t in range(0, self.n_steps, every):
-                yield renderer.frame(states[t])
-        finally:
-            renderer.close()
+        states = self.simulate(as_batch("theta", theta, (self.dim,)))[0]
+        yield from state_frames(self.model_path, states, self.physics.timestep, width=width, height=height, fps=fps,
+                                camera=camera)

@@ -22,7 +22,8 @@ import numpy as np
 from policysearch._validation import as_batch, check_int, check_positive
 from policysearch.policies.controllers import LinearController
 from policysearch.primitives.dmp import DMP, DMPTrajectory, fit_weights
-from policysearch.tasks.ball_bouncing import JOINTS, Q0, RACKET_CENTRE, TARGET, BallBouncingPhysics, apex_mask
+from policysearch.tasks.ball_bouncing import (JOINTS, Q0, RACKET_CENTRE, TARGET, BallBouncingPhysics, apex_mask,
+                                              driven_joints)
 from policysearch.tasks.base import Episodes, check_seeds
 from policysearch.tasks.mujoco_core import unstable, warn_unstable
 
@@ -62,11 +63,7 @@ class BallBouncingHits:
                  weights: HitRewardWeights | dict | None = None, velocity_noise: float = 0.0,
                  failure_reward: float = -10.0, designed_amplitude: float = 0.02, threads: int = 1) -> None:
         self.physics = BallBouncingPhysics(ball, threads)
-        unknown = [j for j in joints if j not in JOINTS]
-        if unknown or not joints or len(set(joints)) != len(joints):
-            raise ValueError(f"joints must be distinct names from {JOINTS}, got {joints!r}")
-        self.joints = tuple(joints)
-        self.joint_index = np.array([JOINTS.index(j) for j in self.joints])
+        self.joints, self.joint_index = driven_joints(joints)
         check_int("max_hits", max_hits, 1)
         self.max_hits = int(max_hits)
         dt = self.physics.timestep
@@ -230,7 +227,7 @@ class BallBouncingHits:
     def frames(self, theta, *, width: int = 640, height: int = 480, fps: int = 30, seed: int = 0, camera: str = "side"):
         """RGB frames ``(height, width, 3)`` uint8 of one episode of the deterministic controller with
         parameters ``theta (dim,)``, one per ``1/fps`` s; ``seed`` draws the wind, if any."""
-        from policysearch.tasks.mujoco_core import FrameRenderer
+        from policysearch.tasks.mujoco_core import state_frames
 
         theta = as_batch("theta", theta, (self.dim,))
         rng, states, segments = np.random.default_rng(seed), self._release[None], []
@@ -240,11 +237,5 @@ class BallBouncingHits:
             states = self.perturb(states, [rng])
             if not up[0]:
                 break
-        trajectory = np.concatenate(segments)
-        every = max(1, int(round(1.0 / (fps * self.physics.timestep))))
-        renderer = FrameRenderer(self.model_path, width, height, camera)
-        try:
-            for t in range(0, len(trajectory), every):
-                yield renderer.frame(trajectory[t])
-        finally:
-            renderer.close()
+        yield from state_frames(self.model_path, np.concatenate(segments), self.physics.timestep, width=width,
+                                height=height, fps=fps, camera=camera)
