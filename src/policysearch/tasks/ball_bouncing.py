@@ -233,10 +233,15 @@ class BallBouncing:
         """The return ``(N,)`` of simulated episodes (see the class docstring)."""
         failed = unstable(states)
         warn_unstable(int(failed.sum()), "ball-bouncing")
-        returns = np.empty(states.shape[0])
-        for i, apexes in enumerate(self.apexes(states)):
-            distance = np.abs(apexes - TARGET) @ self.distance_weights
-            returns[i] = np.sum(self.apex_reward - self.discount ** np.arange(1, len(apexes) + 1) * distance)
+        position = self.physics.ball_position(states)
+        mask = apex_mask(position[..., 2] - RACKET_CENTRE[2], self.physics.ball_velocity(states)[..., 2],
+                         self.min_apex_height)
+        index = np.cumsum(mask, axis=1)  # apex i (1-based) at the step where it happens
+        counted = mask & (index <= self.max_apexes)
+        distance = np.abs(position - TARGET) @ self.distance_weights
+        with np.errstate(invalid="ignore"):  # rows of failed episodes may hold NaN; replaced below
+            per_apex = self.apex_reward - self.discount ** index * distance
+        returns = np.where(counted, per_apex, 0.0).sum(axis=1)
         returns[failed] = self.failure_return
         return returns
 

@@ -157,7 +157,8 @@ class BallBouncingHits:
         end = np.where(up, apexes.argmax(axis=1), self.window_steps - 1)
         rows = np.arange(states.shape[0])
         next_states = segment[rows, end]
-        impact_height = np.array([ball[i, : end[i] + 1, 2].min() for i in rows])
+        before_end = np.arange(self.window_steps)[None, :] <= end[:, None]
+        impact_height = np.where(before_end, ball[..., 2], np.inf).min(axis=1)  # lowest point before the apex
         q, dq = ball[rows, end], ball_velocity[rows, end]
         fall = np.sqrt(2 * np.maximum(q[:, 2] - impact_height, 0.0) / GRAVITY)
         landing = np.linalg.norm(q[:, :2] + fall[:, None] * dq[:, :2] - TARGET[:2], axis=1)
