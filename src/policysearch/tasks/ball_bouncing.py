@@ -222,22 +222,25 @@ class BallBouncing:
         controls = self.physics.controls(self.desired(thetas))
         return self.physics.sim.rollout(np.tile(self._initial_state, (controls.shape[0], 1)), controls)
 
+    def counted_apexes(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(position (N, T, 3), counted (N, T) bool, index (N, T))``: the ball's position, the
+        steps of its first ``max_apexes`` apexes, and at each step how many apexes came so far."""
+        position = self.physics.ball_position(states)
+        mask = apex_mask(position[..., 2] - RACKET_CENTRE[2], self.physics.ball_velocity(states)[..., 2],
+                         self.min_apex_height)
+        index = np.cumsum(mask, axis=1)
+        return position, mask & (index <= self.max_apexes), index
+
     def apexes(self, states: np.ndarray) -> list[np.ndarray]:
         """Per episode, the ball positions ``(n_i, 3)`` at its first ``max_apexes`` apexes."""
-        position = self.physics.ball_position(states)
-        velocity = self.physics.ball_velocity(states)
-        mask = apex_mask(position[..., 2] - RACKET_CENTRE[2], velocity[..., 2], self.min_apex_height)
-        return [position[i, np.flatnonzero(mask[i])[: self.max_apexes]] for i in range(states.shape[0])]
+        position, counted, _ = self.counted_apexes(states)
+        return [position[i, counted[i]] for i in range(states.shape[0])]
 
     def returns_of(self, states: np.ndarray) -> np.ndarray:
         """The return ``(N,)`` of simulated episodes (see the class docstring)."""
         failed = unstable(states)
         warn_unstable(int(failed.sum()), "ball-bouncing")
-        position = self.physics.ball_position(states)
-        mask = apex_mask(position[..., 2] - RACKET_CENTRE[2], self.physics.ball_velocity(states)[..., 2],
-                         self.min_apex_height)
-        index = np.cumsum(mask, axis=1)  # apex i (1-based) at the step where it happens
-        counted = mask & (index <= self.max_apexes)
+        position, counted, index = self.counted_apexes(states)
         distance = np.abs(position - TARGET) @ self.distance_weights
         with np.errstate(invalid="ignore"):  # rows of failed episodes may hold NaN; replaced below
             per_apex = self.apex_reward - self.discount ** index * distance
@@ -246,10 +249,7 @@ class BallBouncing:
         return returns
 
     def evaluate(self, thetas, rng=None) -> np.ndarray:
-        """``thetas (N, dim)`` -> returns ``(N,)``; the ball bounces in C, batched over N."""
-        thetas = as_batch("thetas", thetas, (self.dim,))
-        if not np.all(np.isfinite(thetas)):
-            raise ValueError("thetas must be finite")
+        """``thetas (N, dim)`` (finite) -> returns ``(N,)``; the ball bounces in C, batched over N."""
         return self.returns_of(self.simulate(thetas))
 
     def frames(self, theta, *, width: int = 640, height: int = 480, fps: int = 30, camera: str = "side"):

@@ -43,7 +43,7 @@ class BallBouncingEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self._state, self._hits, self._done = self.task._release.copy(), 0, False
+        self._state, self._hits, self._done = self.task.release_state.copy(), 0, False
         return self._obs(), {"hits": 0, "state": self._state.copy()}
 
     def step(self, action):

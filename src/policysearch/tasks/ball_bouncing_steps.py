@@ -82,7 +82,7 @@ class BallBouncingHits:
         self.nominal = self._designed_hit(designed_amplitude)
         self.controller = LinearController(self.observation_dim, self.action_dim, bias=True)
         self.dim = self.controller.n_params
-        self._release = self.physics.initial_state()
+        self.release_state = self.physics.initial_state()  # (nstate,): every episode starts here
 
     def __repr__(self) -> str:
         return f"BallBouncingHits(ball={self.physics.ball!r}, joints={len(self.joints)}, n_basis={self.dmp.n_basis})"
@@ -188,7 +188,7 @@ class BallBouncingHits:
         seeds = rng.integers(0, 2**31, size=n_episodes) if seeds is None else check_seeds(seeds, n_episodes)
         rngs = [np.random.default_rng(int(s)) for s in seeds]
         n, horizon = n_episodes, self.max_hits
-        states = np.tile(self._release, (n, 1))
+        states = np.tile(self.release_state, (n, 1))
         observations = np.zeros((n, horizon, self.observation_dim))
         actions = np.zeros((n, horizon, self.action_dim))
         rewards, alive = np.zeros((n, horizon)), np.zeros((n, horizon), dtype=bool)
@@ -231,7 +231,7 @@ class BallBouncingHits:
         from policysearch.tasks.mujoco_core import state_frames
 
         theta = as_batch("theta", theta, (self.dim,))
-        rng, states, segments = np.random.default_rng(seed), self._release[None], []
+        rng, states, segments = np.random.default_rng(seed), self.release_state[None], []
         for _ in range(self.max_hits):
             actions = self.controller(theta, self.observe(states))
             states, _, up, _ = self.hit(states, actions, segments)

@@ -274,11 +274,12 @@ class FrameRenderer:
 def state_frames(model_path, states: np.ndarray, timestep: float, *, width: int, height: int, fps: float,
                  camera: str | int = -1):
     """Frames ``(height, width, 3)`` uint8 of a state trajectory ``(T, nstate)`` sampled every
-    ``timestep`` s, one per ``1/fps`` s of simulated time."""
-    every = max(1, int(round(1.0 / (fps * timestep))))
+    ``timestep`` s, one per ``1/fps`` s of simulated time (the nearest state)."""
+    from policysearch.tasks.drawing import frame_steps
+
     renderer = FrameRenderer(model_path, width, height, camera)
     try:
-        for t in range(0, len(states), every):
+        for _, t in frame_steps((len(states) - 1) * timestep, timestep, fps):
             yield renderer.frame(states[t])
     finally:
         renderer.close()
