@@ -15,9 +15,11 @@ class DyingTask(CartPoleBalance):
         self.marker_dir, self.deaths = str(marker_dir), deaths
 
     def evaluate_seeded(self, thetas, seeds):
-        died = len(list(Path(self.marker_dir).glob("death-*")))
-        if died < self.deaths:
-            Path(self.marker_dir, f"death-{died}-{os.getpid()}").touch()
+        for k in range(self.deaths):  # claim a death atomically: two workers must not both take the same one
+            try:
+                os.close(os.open(Path(self.marker_dir, f"death-{k}"), os.O_CREAT | os.O_EXCL))
+            except FileExistsError:
+                continue
             os.kill(os.getpid(), signal.SIGKILL)
         return super().evaluate_seeded(thetas, seeds)
 

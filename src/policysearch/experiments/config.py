@@ -70,10 +70,13 @@ class Figure:
     settings: tuple[str, ...]
     x: str = "iteration"  # or "episodes": rollouts used so far
     band: str = "ci95"  # or "std-minmax": mean, +-1 std band, best and worst repetition ([RS10] figures)
+    kind: str = "curves"  # or "trace": task.trace() of each setting's best final policy (e.g. ball height over time)
+    ylabel: str = ""  # default: "average return" (a run may record another measure, e.g. hits)
 
     def __post_init__(self) -> None:
         check_choice(f"figure {self.name!r} x", self.x, ("iteration", "episodes"))
         check_choice(f"figure {self.name!r} band", self.band, ("ci95", "std-minmax"))
+        check_choice(f"figure {self.name!r} kind", self.kind, ("curves", "trace"))
 
 
 @dataclass(frozen=True)
@@ -105,9 +108,13 @@ class ExperimentConfig:
     success: dict = field(default_factory=dict)  # name -> return threshold, e.g. {"balanced": -200.0}
     success_window: int = 50  # episodes in the running mean that must exceed a success threshold
     function_table: FunctionTable | None = None  # optional: evaluations-to-target on test functions
+    quick: dict = field(default_factory=dict)  # what --quick keeps: repetitions, settings (keys), iterations (a cap)
 
     def __post_init__(self) -> None:
         check_choice("on_divergence", self.on_divergence, DIVERGENCE_POLICIES)
+        unknown_quick = set(self.quick) - {"repetitions", "settings", "iterations"}
+        if unknown_quick:
+            raise ValueError(f"quick: unknown keys {sorted(unknown_quick)}; allowed: iterations, repetitions, settings")
         if not self.settings and self.function_table is None:
             raise ValueError(f"experiment {self.name!r} has no settings")
         keys = [s.key for s in self.settings]
@@ -159,7 +166,8 @@ class ExperimentConfig:
             _check_keys(f"setting {raw.get('key', '?')!r}", merged, Setting)
             settings.append(Setting(**merged))
         figures = tuple(
-            Figure(f["name"], f.get("title", f["name"]), tuple(f["settings"]), f.get("x", "iteration"), f.get("band", "ci95"))
+            Figure(f["name"], f.get("title", f["name"]), tuple(f["settings"]), f.get("x", "iteration"), f.get("band", "ci95"),
+                   f.get("kind", "curves"), f.get("ylabel", ""))
             for f in data.pop("figures", [])
         )
         comparisons = tuple(Comparison(**c) for c in data.pop("comparisons", []))
@@ -184,15 +192,28 @@ def _drop_none(value):
 
 
 def quick_version(config: ExperimentConfig, repetitions: int = 3) -> ExperimentConfig:
-    """A small run of the same experiment: at most ``repetitions`` repetitions and seeds, d <= 10."""
+    """A small run of the same experiment: at most ``repetitions`` repetitions and seeds, d <= 10.
+
+    A preset's ``[quick]`` table can say more: ``repetitions``, the ``settings`` to keep (figures
+    and comparisons keep those they can draw) and an ``iterations`` cap.
+    """
     from dataclasses import replace
 
-    settings = tuple(replace(s, repetitions=min(s.repetitions, repetitions)) for s in config.settings)
+    repetitions = config.quick.get("repetitions", repetitions)
+    keep = set(config.quick.get("settings", [s.key for s in config.settings]))
+    cap = config.quick.get("iterations")
+    settings = tuple(replace(s, repetitions=min(s.repetitions, repetitions),
+                             iterations=min(s.iterations, cap) if cap else s.iterations)
+                     for s in config.settings if s.key in keep)
+    figures = tuple(replace(f, settings=tuple(k for k in f.settings if k in keep)) for f in config.figures)
+    figures = tuple(f for f in figures if f.settings)
+    comparisons = tuple(c for c in config.comparisons if {c.better, c.worse} <= keep)
     table = config.function_table
     if table is not None:
         dims = tuple(d for d in table.dims if d <= 10) or table.dims[:1]
         table = replace(table, seeds=min(table.seeds, repetitions), dims=dims)
-    return replace(config, name=f"{config.name}-quick", settings=settings, function_table=table)
+    return replace(config, name=f"{config.name}-quick", settings=settings, function_table=table, figures=figures,
+                   comparisons=comparisons, quick={})
 
 
 def preset_names() -> list[str]:

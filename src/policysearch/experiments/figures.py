@@ -216,7 +216,7 @@ def draw_curves(ax, run, figure: Figure, legend_size: float = 8) -> None:
         ax.set_yscale("log")
         ax.set_ylabel("cost = -average return (log scale)")
     else:
-        ax.set_ylabel("average return")
+        ax.set_ylabel(figure.ylabel or "average return")
     limits = ax.get_ylim()
     edge = limits[1] if log else limits[0]  # the worse end of the axis
     marker = "^" if log else "v"
@@ -258,8 +258,39 @@ def _save(fig, run, name: str) -> list[Path]:
 def plot_figure(run, figure: Figure) -> list[Path]:
     """One figure of the config as PNG and PDF; returns the paths."""
     fig, ax = _pyplot().subplots(figsize=(7, 4.2 + 0.14 * _legend_rows(figure)), layout="constrained")
-    draw_curves(ax, run, figure)
+    draw(ax, run, figure)
     return _save(fig, run, figure.name)
+
+
+def draw(ax, run, figure: Figure, legend_size: float = 8) -> None:
+    (draw_traces if figure.kind == "trace" else draw_curves)(ax, run, figure, legend_size)
+
+
+def draw_traces(ax, run, figure: Figure, legend_size: float = 8) -> None:
+    """``task.trace(theta) -> (time, values, ylabel, note)`` of the final mean of each setting's
+    repetition with the best final return (settings whose task has no ``trace`` are left out)."""
+    from policysearch.experiments.registry import make_task
+
+    handles, labels, ylabel = [], [], ""
+    settings = [run.results[key].setting for key in figure.settings]
+    for key in figure.settings:
+        res = run.results[key]
+        final = final_returns(res)
+        if not res.final_means or not np.isfinite(final).any():
+            continue
+        best = int(np.nanargmax(final))
+        trace = getattr(make_task(res.setting.task, res.setting.task_options), "trace", None)
+        if trace is None:
+            continue
+        time, values, ylabel, note = trace(np.asarray(res.final_means[best], dtype=float))
+        (line,) = ax.plot(time, values, lw=0.8)
+        handles.append(line)
+        labels.append(f"{_label(res.setting, settings)}, repetition {best}: {note}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(run.config.render(figure.title, figure.settings), fontsize=10)
+    ax.grid(True, alpha=0.3)
+    _legend_below(ax, handles, labels, legend_size)
 
 
 def draw_best_solution(ax, run) -> None:
@@ -288,7 +319,7 @@ def plot_overview(run, figures: tuple[Figure, ...]) -> list[Path]:
     fig, axes = _pyplot().subplots(rows, cols, figsize=(6.5 * cols, (4.4 + 0.11 * legend) * rows), squeeze=False,
                                    layout="constrained")
     for ax, figure in zip(axes.flat, figures):
-        draw_curves(ax, run, figure, legend_size=6.5)
+        draw(ax, run, figure, legend_size=6.5)
     spare = list(axes.flat)[len(figures):]
     if spare:
         draw_best_solution(spare[0], run)

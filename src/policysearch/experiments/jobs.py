@@ -22,7 +22,7 @@ from policysearch.errors import NonFiniteError
 from policysearch.experiments.config import Setting
 from policysearch.experiments.registry import family, make_task, optimizer_for
 from policysearch.experiments.seeding import sample_seeds, search_rng
-from policysearch.tasks.base import evaluate_seeded
+from policysearch.tasks.base import evaluate_seeded, learning_and_reported
 
 
 _TASK_CACHE: dict[tuple, object] = {}
@@ -105,19 +105,21 @@ def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seed
                 start += thetas.shape[0]
 
                 def tell(job=job, thetas=thetas, mine=mine):
-                    job.optimizer.tell(thetas, mine)
-                    return mine
+                    learning, reported = learning_and_reported(mine)
+                    job.optimizer.tell(thetas, learning)
+                    return reported
 
                 _finish_iteration(job, settings[job.setting_index], tell, rows, on_divergence)
     return rows
 
 
 def _step_iteration(job: Job, task) -> np.ndarray:
-    """One StepLearner iteration: ask a policy, run its episodes, tell them; their returns ``(N,)``."""
+    """One StepLearner iteration: ask a policy, run its episodes, tell them; what the run records
+    of them ``(N,)``: their returns, or the task's ``info["reported"]`` measure where it gives one."""
     policy = job.optimizer.ask(job.rng)
     episodes = task.run(policy, policy.n_episodes, job.rng)
     job.optimizer.tell(episodes)
-    return np.asarray(episodes.returns, dtype=float)
+    return np.asarray(episodes.info.get("reported", episodes.returns), dtype=float)
 
 
 def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_divergence: str) -> None:

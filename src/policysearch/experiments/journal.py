@@ -4,11 +4,16 @@ covers) rewritten atomically; read back for ``resume`` and ``load_run``.
 
 A kill at any point leaves either the previous state (whose ``metrics_bytes`` cuts off any row
 written after it) or the new one; ``state.json`` is never half-written (``atomic_write``).
+
+Large arrays (a learner's reused transitions) go to ``checkpoints/arrays/<sha256>.npy``, named by
+their content and written before the ``state.json`` that refers to them: an array that stays the
+same from round to round is written once, and files no state refers to are removed after a commit.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import os
@@ -25,6 +30,8 @@ from policysearch.experiments.rundir import atomic_write
 METRIC_COLUMNS = ("setting", "repetition", "iteration", "episodes", "mean_return", "max_return", "mean_std")
 STATE_FILE = "state.json"
 STATE_VERSION = 1
+ARRAY_DIR = "arrays"
+LARGE_ARRAY = 4096  # elements: from this size an array is stored as a .npy file beside state.json
 
 
 def _jsonable(obj):
@@ -33,6 +40,27 @@ def _jsonable(obj):
     if isinstance(obj, np.generic):
         return obj.item()
     raise TypeError(f"cannot store {type(obj).__name__} in a checkpoint")
+
+
+class _ArrayStore:
+    """``default=`` for json.dumps that moves large arrays to content-named .npy files."""
+
+    def __init__(self, directory: Path) -> None:
+        self.directory, self.referenced = directory, set()
+
+    def __call__(self, obj):
+        if isinstance(obj, np.ndarray) and obj.size >= LARGE_ARRAY:
+            buffer = io.BytesIO()
+            np.save(buffer, np.ascontiguousarray(obj), allow_pickle=False)
+            data = buffer.getvalue()
+            name = hashlib.sha256(data).hexdigest()
+            path = self.directory / f"{name}.npy"
+            if not path.exists():
+                self.directory.mkdir(exist_ok=True)
+                atomic_write(path, data)
+            self.referenced.add(name)
+            return {"__array__": name}
+        return _jsonable(obj)
 
 
 def job_state(job: Job, settings) -> dict:
@@ -48,7 +76,8 @@ class Journal:
         self.run_dir, self.settings, self.cells = run_dir, settings, cells
         self.metrics = open(run_dir / "metrics.csv", "a", newline="")
         self.writer = csv.writer(self.metrics)
-        self._fragments: dict[tuple[int, int], tuple[tuple, str]] = {}
+        self._fragments: dict[tuple[int, int], tuple[tuple, str, set]] = {}
+        self.array_dir = run_dir / "checkpoints" / ARRAY_DIR
 
     def commit(self, jobs: list[Job], rows: list, finished: bool = False) -> None:
         for index, rep, it, *values in rows:
@@ -60,12 +89,18 @@ class Journal:
             key, mark = (job.setting_index, job.repetition), (job.iteration, job.done, job.diverged_at)
             cached = self._fragments.get(key)
             if cached is None or cached[0] != mark:  # a job that did not move keeps its text
-                cached = (mark, json.dumps(job_state(job, self.settings), default=_jsonable))
+                store = _ArrayStore(self.array_dir)
+                cached = (mark, json.dumps(job_state(job, self.settings), default=store), store.referenced)
                 self._fragments[key] = cached
             parts.append(cached[1])
         head = json.dumps({"version": STATE_VERSION, "metrics_bytes": self.metrics.tell(), "finished": finished,
                            "cells": {"|".join(map(str, k)): v for k, v in self.cells.items()}}, default=_jsonable)
         atomic_write(self.run_dir / "checkpoints" / STATE_FILE, (head[:-1] + ', "jobs": [' + ",\n".join(parts) + "]}").encode())
+        if self.array_dir.is_dir():  # only now may arrays the previous state named go
+            live = set().union(*(self._fragments[(j.setting_index, j.repetition)][2] for j in jobs))
+            for path in self.array_dir.glob("*.npy"):
+                if path.stem not in live:
+                    path.unlink(missing_ok=True)
 
     def close(self) -> None:
         self.metrics.close()
@@ -76,8 +111,15 @@ def read_state(run_dir: Path) -> dict | None:
     if not path.exists():
         return None
     fix = f"delete {path} to start the run again from the beginning (metrics.csv is rewritten then)"
+    arrays = path.parent / ARRAY_DIR
+
+    def resolve(obj: dict):
+        if len(obj) == 1 and "__array__" in obj:
+            return np.load(arrays / f"{obj['__array__']}.npy", allow_pickle=False)
+        return obj
+
     try:
-        state = json.loads(path.read_text())
+        state = json.loads(path.read_text(), object_hook=resolve)
         if state.get("version") != STATE_VERSION or not isinstance(state.get("jobs"), list):
             raise ValueError(f"unknown checkpoint version {state.get('version')!r}")
     except (OSError, ValueError, UnicodeDecodeError) as exc:

@@ -78,11 +78,13 @@ OPTIMIZERS = LazyRegistry({
 STEP_LEARNERS = LazyRegistry({
     "reinforce": ("policysearch.search.step_based:StepREINFORCE", "policysearch.search.step_based:StepREINFORCEConfig"),
     "enac": ("policysearch.search.step_based:StepENAC", "policysearch.search.step_based:StepENACConfig"),
+    "step-reps": ("policysearch.search.step_reps:StepREPS", "policysearch.search.step_reps:StepREPSConfig"),
 })
 EXPLORERS = LazyRegistry({
     "gaussian": "policysearch.policies.explorers:GaussianActionNoise",
     "held": "policysearch.policies.explorers:HeldActionNoise",
     "sde": "policysearch.policies.explorers:StateDependentExploration",
+    "correlated": "policysearch.policies.explorers:CorrelatedActionNoise",
 })
 
 # The option that sets each optimizer's rollouts per iteration, and how many rollouts one unit
@@ -91,7 +93,7 @@ _BATCH_OPTION = {"policy-gradient": ("n_samples", 1), "pgpe": ("n_pairs", 2), "x
                  "snes": ("population_size", 1), "finite-differences": ("n_samples", 1),
                  "cmaes": ("population_size", 1), "reps": ("n_samples", 1), "rwr": ("n_samples", 1),
                  "power": ("n_samples", 1), "pibb": ("n_samples", 1), "reinforce": ("n_episodes", 1),
-                 "enac": ("n_episodes", 1)}
+                 "enac": ("n_episodes", 1), "step-reps": ("n_episodes", 1)}
 
 
 def rollouts_option(optimizer: str, rollouts: int) -> dict:
@@ -190,7 +192,8 @@ def _make_step_learner(name: str, options: dict, dim: int, initial_mean, explora
     if not isinstance(task, StepTask) or controller is None:
         raise ValueError(f"optimizer {name!r} explores in action space and needs a step task (tasks.base.StepTask "
                          f"with a controller, e.g. cart-pole), got {task!r}")
-    explorer_name = options.pop("exploration", "gaussian")
+    cls, config_cls = STEP_LEARNERS[name]
+    explorer_name = options.pop("exploration", getattr(cls, "default_exploration", "gaussian"))
     if explorer_name not in EXPLORERS:
         raise ValueError(f"unknown exploration {explorer_name!r}; available: {', '.join(EXPLORERS)}")
     explorer_options = dict(options.pop("exploration_options", {}))
@@ -199,7 +202,6 @@ def _make_step_learner(name: str, options: dict, dim: int, initial_mean, explora
     if exploration_std is not None:
         explorer_options["std"] = exploration_std
     explorer = EXPLORERS[explorer_name](n_actions=controller.n_outputs, **explorer_options)
-    cls, config_cls = STEP_LEARNERS[name]
     allowed = [f.name for f in fields(config_cls)] + ["exploration", "exploration_options"]
     unknown = set(options) - set(allowed)
     if unknown:
@@ -236,5 +238,5 @@ def optimizer_options_used(name: str, options: dict) -> dict:
     config = registry[name][1](**own)
     used = {k: v for k, v in asdict(config).items() if v is not None}
     if name in STEP_LEARNERS:
-        used["exploration"] = "gaussian"
+        used["exploration"] = getattr(registry[name][0], "default_exploration", "gaussian")
     return {**used, **options}

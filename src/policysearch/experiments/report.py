@@ -180,6 +180,8 @@ def _comparison_rows(run) -> list[str]:
             diff, half = welch_difference(a, b)
             if np.isfinite(ma) and np.isfinite(mb) and ma < 0 and mb < 0:
                 effect = f"cost ratio {_fmt(mb / ma)}x; mean difference {_fmt(diff)} ± {_fmt(half)}"
+            elif np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
+                effect = f"mean difference {_fmt(diff)} ± {_fmt(half)}"
             else:
                 effect = f"diverged: {better.n_diverged} / {worse.n_diverged} of {len(a)} repetitions"
         else:

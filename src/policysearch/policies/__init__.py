@@ -5,6 +5,7 @@ tasks or learning."""
 from policysearch.policies.controllers import LinearController, MLPController
 from policysearch.policies.explorers import (
     EXPLORERS,
+    CorrelatedActionNoise,
     GaussianActionNoise,
     HeldActionNoise,
     StateDependentExploration,
@@ -12,5 +13,5 @@ from policysearch.policies.explorers import (
 from policysearch.policies.recurrent import JordanController
 from policysearch.policies.stochastic import StochasticPolicy, episode_scores
 
-__all__ = ["EXPLORERS", "GaussianActionNoise", "HeldActionNoise", "JordanController", "LinearController",
+__all__ = ["EXPLORERS", "CorrelatedActionNoise", "GaussianActionNoise", "HeldActionNoise", "JordanController", "LinearController",
            "MLPController", "StateDependentExploration", "StochasticPolicy", "episode_scores"]

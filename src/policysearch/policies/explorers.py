@@ -5,7 +5,8 @@ perturbing its actions, with the log-likelihood scores that step-based learners 
 * ``HeldActionNoise``: the same, but ``eps`` is redrawn with probability ``p`` per step and
   held otherwise ([RS10] Fig. 6);
 * ``StateDependentExploration``: ``a = f(s) + Theta_hat s`` with ``Theta_hat_ji ~ N(0, sigma_hat_ji^2)``
-  drawn once per episode (SDE, [RFS08]; [RS10] eq. 24-27).
+  drawn once per episode (SDE, [RFS08]; [RS10] eq. 24-27);
+* ``CorrelatedActionNoise``: i.i.d. noise with a full covariance that a learner sets (step-based REPS).
 
 Each explorer returns the per-step score with respect to the mean action, ``d log pi / d f``
 ``(N, T, A)``, which ``StochasticPolicy.scores`` chains through ``controller.jacobian``
@@ -223,4 +224,74 @@ class StateDependentExploration(GaussianActionNoise):
         return {"n_inputs": self.n_inputs, "n_actions": self.n_actions}
 
 
-EXPLORERS = {cls.__name__: cls for cls in (GaussianActionNoise, HeldActionNoise, StateDependentExploration)}
+class CorrelatedActionNoise:
+    """``a_t = f(s_t) + L z_t``, ``z_t ~ N(0, I)`` i.i.d. per step, ``L L^T = Sigma`` (full covariance).
+
+    The explorer of linear-Gaussian policies ``N(a | K phi(s) + k, Sigma)`` whose covariance a
+    learner sets by weighted maximum likelihood (step-based REPS, [PMA10]; [TH] §3.2) rather than
+    by gradient steps: it has no parameters of its own (``n_params = 0``) and ``set_covariance``
+    replaces ``Sigma``.
+
+    Args:
+        n_actions: action dimension ``A``.
+        std: initial ``Sigma = diag(std^2)``, scalar or ``(A,)``; or give ``covariance (A, A)``.
+    """
+
+    def __init__(self, n_actions: int = 1, std=PYBRAIN_NORMAL_STD, covariance=None) -> None:
+        check_int("n_actions", n_actions, 1)
+        self.n_actions = int(n_actions)
+        if covariance is None:
+            covariance = np.diag(_positive_std(std, (self.n_actions,)) ** 2)
+        self.set_covariance(covariance)
+
+    n_params = 0
+
+    @property
+    def params(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def set_params(self, params) -> None:
+        if np.size(params):
+            raise ValueError("CorrelatedActionNoise has no gradient parameters; use set_covariance")
+
+    def set_covariance(self, covariance) -> None:
+        """Replace ``Sigma``: a symmetric positive-definite ``(A, A)`` matrix."""
+        cov = np.asarray(covariance, dtype=float)
+        if cov.shape != (self.n_actions, self.n_actions) or not np.all(np.isfinite(cov)):
+            raise ValueError(f"covariance must be a finite ({self.n_actions}, {self.n_actions}) matrix, got {cov.shape}")
+        cov = 0.5 * (cov + cov.T)
+        try:
+            self._chol = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            raise ValueError("covariance must be positive definite") from None
+        self.covariance = cov
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.covariance))
+
+    def begin(self, rng: np.random.Generator, n_episodes: int) -> None:
+        """Start ``n_episodes`` episodes (i.i.d. noise needs no per-episode draws)."""
+
+    def perturb(self, rng: np.random.Generator, mean_actions, obs, t: int) -> np.ndarray:
+        """Explorative actions ``(N, A)`` around the controller outputs ``mean_actions (N, A)``."""
+        mean_actions = _check_rows("mean_actions", mean_actions, self.n_actions)
+        return mean_actions + rng.standard_normal(mean_actions.shape) @ self._chol.T
+
+    def score(self, obs, actions, mean_actions, alive, weights=None) -> tuple[np.ndarray, np.ndarray]:
+        """``d log pi_t / d f_t = Sigma^-1 (a_t - f_t)`` per step ``(N, T, A)``, and an empty ``(N, 0)``."""
+        w = _weights(alive, weights)
+        diff = np.asarray(actions) - np.asarray(mean_actions)
+        precision_diff = np.linalg.solve(self.covariance, diff.reshape(-1, self.n_actions).T).T.reshape(diff.shape)
+        return w[..., None] * precision_diff, np.zeros((len(w), 0))
+
+    def state_dict(self) -> dict:
+        return {"type": type(self).__name__, "kwargs": {"n_actions": self.n_actions}, "covariance": self.covariance}
+
+    @classmethod
+    def from_state_dict(cls, state: dict):
+        return cls(**state["kwargs"], covariance=np.asarray(state["covariance"], dtype=float))
+
+
+EXPLORERS = {cls.__name__: cls for cls in (GaussianActionNoise, HeldActionNoise, StateDependentExploration,
+                                           CorrelatedActionNoise)}

@@ -113,6 +113,18 @@ def driven_joints(joints) -> tuple[tuple[str, ...], np.ndarray]:
     return tuple(joints), np.array([JOINTS.index(j) for j in joints])
 
 
+def height_trace(physics: BallBouncingPhysics, states: np.ndarray, apexes: np.ndarray):
+    """``trace()`` of an episode's states ``(T, nstate)`` with its counted apex positions ``(n, 3)``."""
+    height = physics.ball_position(states)[:, 2] - RACKET_CENTRE[2]
+    fallen = np.flatnonzero(height < -0.2)  # a dropped ball falls on for ever (no floor): stop drawing it
+    if fallen.size:
+        height = height[: fallen[0] + 1]
+    apex_heights = apexes[:, 2] - RACKET_CENTRE[2]
+    note = (f"{len(apexes)} apexes at {apex_heights.mean():.3f} ± {apex_heights.std():.3f} m" if len(apexes)
+            else "no apex")
+    return np.arange(1, len(height) + 1) * physics.timestep, height, "ball height above the racket (m)", note
+
+
 def apex_mask(heights: np.ndarray, vertical_velocity: np.ndarray, min_height: float) -> np.ndarray:
     """``(N, T)`` True at the step where the ball's ``v_z`` turns from + to - (an apex), counted
     only above ``min_height`` over the racket centre (a dying ball makes many micro-bounces)."""
@@ -138,6 +150,11 @@ class BallBouncing:
     ``apex_reward = 0.2`` and 25 apexes (a 0.4 s period fits 25 in 10 s) the best return is 5,
     as in [TH]; the thesis gives no ``k_i``: ``distance_weights = 2 /m`` makes an apex 10 cm off
     worth nothing. An episode whose simulation becomes unstable returns ``failure_return``.
+
+    ``report`` chooses what a run records besides the return it learns from (``evaluate`` then
+    returns ``(N, 2)``): ``"undiscounted"``, the return with ``discount = 1`` ([TH] §4.2 evaluates
+    its discount sweep so), or ``"hits"``, the number of apexes counted (the thesis's measure
+    when it compares its two approaches); ``"return"`` (default) records the return itself.
     """
 
     deterministic = True  # MuJoCo is deterministic and rows never interact
@@ -146,8 +163,9 @@ class BallBouncing:
                  apex_reward: float = 0.2, max_apexes: int = 25, distance_weights: tuple[float, float, float] = (2.0, 2.0, 2.0),
                  discount: float = 1.0, min_apex_height: float = 0.05, failure_return: float = 0.0,
                  designed_amplitude: float = 0.02, designed_period: float = 0.4, designed_phase: float = 3.93,
-                 threads: int = 1) -> None:
+                 report: str = "return", threads: int = 1) -> None:
         self.physics = BallBouncingPhysics(ball, threads)
+        self.report = check_choice("report", report, ("return", "undiscounted", "hits"))
         self.joints, self.joint_index = driven_joints(joints)
         if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 2:
             raise ValueError(f"n_steps must be an integer >= 2 (physics steps per episode), got {n_steps!r}")
@@ -237,20 +255,35 @@ class BallBouncing:
         return [position[i, counted[i]] for i in range(states.shape[0])]
 
     def returns_of(self, states: np.ndarray) -> np.ndarray:
-        """The return ``(N,)`` of simulated episodes (see the class docstring)."""
+        """The return ``(N,)`` of simulated episodes (see the class docstring); ``(N, 2)``
+        (return, reported measure) unless ``report == "return"``."""
         failed = unstable(states)
         warn_unstable(int(failed.sum()), "ball-bouncing")
         position, counted, index = self.counted_apexes(states)
         distance = np.abs(position - TARGET) @ self.distance_weights
-        with np.errstate(invalid="ignore"):  # rows of failed episodes may hold NaN; replaced below
-            per_apex = self.apex_reward - self.discount ** index * distance
-        returns = np.where(counted, per_apex, 0.0).sum(axis=1)
-        returns[failed] = self.failure_return
-        return returns
+
+        def discounted(discount: float) -> np.ndarray:
+            with np.errstate(invalid="ignore"):  # rows of failed episodes may hold NaN; replaced below
+                per_apex = self.apex_reward - discount ** index * distance
+            returns = np.where(counted, per_apex, 0.0).sum(axis=1)
+            returns[failed] = self.failure_return
+            return returns
+
+        returns = discounted(self.discount)
+        if self.report == "return":
+            return returns
+        reported = discounted(1.0) if self.report == "undiscounted" else np.where(failed, 0, counted.sum(axis=1))
+        return np.stack([returns, reported.astype(float)], axis=1)
 
     def evaluate(self, thetas, rng=None) -> np.ndarray:
         """``thetas (N, dim)`` (finite) -> returns ``(N,)``; the ball bounces in C, batched over N."""
         return self.returns_of(self.simulate(thetas))
+
+    def trace(self, theta) -> tuple[np.ndarray, np.ndarray, str, str]:
+        """``(time (T,) s, ball height over the racket centre (T,) m, axis label, note)`` of one
+        episode; the note gives the apexes counted and their height, mean ± std."""
+        states = self.simulate(as_batch("theta", theta, (self.dim,)))
+        return height_trace(self.physics, states[0], self.apexes(states)[0])
 
     def frames(self, theta, *, width: int = 640, height: int = 480, fps: int = 30, camera: str = "side"):
         """RGB frames ``(height, width, 3)`` uint8 of one episode, one per ``1/fps`` s."""

@@ -19,11 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from policysearch._validation import as_batch, check_int, check_positive
+from policysearch._validation import as_batch, check_choice, check_int, check_positive
 from policysearch.policies.controllers import LinearController
 from policysearch.primitives.dmp import DMP, DMPTrajectory, fit_weights
 from policysearch.tasks.ball_bouncing import (JOINTS, Q0, RACKET_CENTRE, TARGET, BallBouncingPhysics, apex_mask,
-                                              driven_joints)
+                                              driven_joints, height_trace)
 from policysearch.tasks.base import Episodes, check_seeds
 from policysearch.tasks.mujoco_core import unstable, warn_unstable
 
@@ -54,6 +54,10 @@ class BallBouncingHits:
     ``r = -k_1 j - k_2 p - k_3 e + u k_4`` where ``u = 1`` while the ball is up (``HitRewardWeights``).
     A hit after which the ball fell ends the episode with ``u = 0``; an unstable simulation ends it
     with ``failure_reward``.
+
+    ``report = "hits"`` makes a run record each episode's number of successful hits instead of its
+    return (``Episodes.info["reported"]``; the episodic ``evaluate`` returns ``(N, 2)``), the measure
+    [TH] compares its two approaches by; learning still uses the rewards.
     """
 
     observation_dim = 6
@@ -61,14 +65,17 @@ class BallBouncingHits:
     def __init__(self, ball: str = "z", joints: tuple[str, ...] = JOINTS, n_basis: int = 5, max_hits: int = 25,
                  hit_duration: float = 0.4, window: float = 1.0, min_apex_height: float = 0.05,
                  weights: HitRewardWeights | dict | None = None, velocity_noise: float = 0.0,
-                 failure_reward: float = -10.0, designed_amplitude: float = 0.02, threads: int = 1) -> None:
+                 failure_reward: float = -10.0, designed_amplitude: float = 0.02, report: str = "return",
+                 threads: int = 1) -> None:
         self.physics = BallBouncingPhysics(ball, threads)
+        self.report = check_choice("report", report, ("return", "hits"))
         self.joints, self.joint_index = driven_joints(joints)
         check_int("max_hits", max_hits, 1)
         self.max_hits = int(max_hits)
         dt = self.physics.timestep
         self.hit_duration = check_positive("hit_duration", hit_duration)
         self.window_steps = int(round(check_positive("window", window) / dt))
+        self.probe_steps = int(round(0.6 / dt))  # first simulation stage of a hit (see _until_apex)
         # the phase decays to exp(-8/3) over the movement, as [HW]'s 1 s DMP does
         self.dmp = DMP(n_dof=len(self.joints), n_basis=n_basis, n_steps=int(round(hit_duration / dt)), dt=dt,
                        alpha_x=8.0 / 3.0 / hit_duration)
@@ -144,15 +151,13 @@ class BallBouncingHits:
         up, and whether the simulation became unstable. A list given as ``segments`` receives each
         row's states up to that point ``(steps_i, nstate)`` (for drawing).
         """
-        trajectory = self.movement(states, actions)
-        segment = self.physics.sim.rollout(states, self.physics.controls(trajectory))
+        controls = self.physics.controls(self.movement(states, actions))
+        segment = self._until_apex(states, controls)
         failed = unstable(segment)
         segment[failed] = states[failed, None]  # their reward is replaced below; keep the maths finite
         ball = self.physics.ball_position(segment)
         ball_velocity = self.physics.ball_velocity(segment)
-        height = ball[..., 2] - RACKET_CENTRE[2]
-        # starting at an apex (v_z <= 0), the first + to - turn of v_z follows a racket contact
-        apexes = apex_mask(height, ball_velocity[..., 2], self.min_apex_height)
+        apexes = self._apexes(ball, ball_velocity)
         up = apexes.any(axis=1)
         end = np.where(up, apexes.argmax(axis=1), self.window_steps - 1)
         rows = np.arange(states.shape[0])
@@ -169,6 +174,24 @@ class BallBouncingHits:
         if segments is not None:
             segments.extend(segment[i, : end[i] + 1] for i in rows)
         return next_states, rewards, up & ~failed, failed
+
+    def _apexes(self, ball: np.ndarray, ball_velocity: np.ndarray) -> np.ndarray:
+        # starting at an apex (v_z <= 0), the first + to - turn of v_z follows a racket contact
+        return apex_mask(ball[..., 2] - RACKET_CENTRE[2], ball_velocity[..., 2], self.min_apex_height)
+
+    def _until_apex(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """States ``(n, window, nstate)`` of ``controls (n, window, nu)``, simulated in two stages:
+        the first ``probe_steps`` for every row, the rest only for rows with no apex yet (a good hit
+        peaks after about 0.4 s of the 1 s window); after its apex a row repeats its last state."""
+        probe = min(self.probe_steps, self.window_steps)
+        first = self.physics.sim.rollout(states, controls[:, :probe])
+        segment = np.repeat(first[:, -1:], self.window_steps, axis=1)
+        segment[:, :probe] = first
+        apexes = self._apexes(self.physics.ball_position(first), self.physics.ball_velocity(first))
+        rest = np.flatnonzero(~apexes.any(axis=1) & ~unstable(first))
+        if rest.size and probe < self.window_steps:
+            segment[rest, probe:] = self.physics.sim.rollout(first[rest, -1], controls[rest, probe:])
+        return segment
 
     def perturb(self, states: np.ndarray, rngs) -> np.ndarray:
         """Gaussian 'wisps of wind' ([TH] §4.4) on the ball's velocity at the apex, one generator per row."""
@@ -211,25 +234,29 @@ class BallBouncingHits:
             live[idx[~up]] = False
             terminated[idx[~up]] = True
         warn_unstable(failures, "ball-bouncing-hits")
-        return Episodes(observations, actions, rewards, alive, terminated, ~terminated, rewards.sum(axis=1),
-                        info={"hits": alive.sum(axis=1) - terminated})
+        hits = alive.sum(axis=1) - terminated
+        info = {"hits": hits, "final_observations": self.observe(states)}
+        if self.report == "hits":
+            info["reported"] = hits.astype(float)
+        return Episodes(observations, actions, rewards, alive, terminated, ~terminated, rewards.sum(axis=1), info=info)
 
     def evaluate_seeded(self, thetas, seeds) -> np.ndarray:
         """Returns ``(N,)`` of one episode per row of controller parameters ``thetas (N, dim)``."""
         thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
         controller = self.controller
-        return self.run(lambda obs, t: controller(thetas, obs), thetas.shape[0], None, seeds).returns
+        episodes = self.run(lambda obs, t: controller(thetas, obs), thetas.shape[0], None, seeds)
+        if self.report == "return":
+            return episodes.returns
+        return np.stack([episodes.returns, episodes.info["reported"]], axis=1)
 
     def evaluate(self, thetas, rng: np.random.Generator | None = None) -> np.ndarray:
         thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
         seeds = (rng if rng is not None else np.random.default_rng(0)).integers(0, 2**31, size=thetas.shape[0])
         return self.evaluate_seeded(thetas, seeds)
 
-    def frames(self, theta, *, width: int = 640, height: int = 480, fps: int = 30, seed: int = 0, camera: str = "side"):
-        """RGB frames ``(height, width, 3)`` uint8 of one episode of the deterministic controller with
-        parameters ``theta (dim,)``, one per ``1/fps`` s; ``seed`` draws the wind, if any."""
-        from policysearch.tasks.mujoco_core import state_frames
-
+    def episode_states(self, theta, seed: int = 0) -> np.ndarray:
+        """States ``(steps, nstate)`` of one episode of the deterministic controller with parameters
+        ``theta (dim,)``, every physics step; ``seed`` draws the wind, if any."""
         theta = as_batch("theta", theta, (self.dim,))
         rng, states, segments = np.random.default_rng(seed), self.release_state[None], []
         for _ in range(self.max_hits):
@@ -238,5 +265,20 @@ class BallBouncingHits:
             states = self.perturb(states, [rng])
             if not up[0]:
                 break
-        yield from state_frames(self.model_path, np.concatenate(segments), self.physics.timestep, width=width,
+        return np.concatenate(segments)
+
+    def trace(self, theta, seed: int = 0) -> tuple[np.ndarray, np.ndarray, str, str]:
+        """``(time (T,) s, ball height over the racket centre (T,) m, axis label, note)`` of one
+        episode; the note gives the apexes reached after hits and their height, mean ± std."""
+        states = self.episode_states(theta, seed)
+        position = self.physics.ball_position(states)
+        apexes = self._apexes(position[None], self.physics.ball_velocity(states)[None])[0]
+        return height_trace(self.physics, states, position[apexes])
+
+    def frames(self, theta, *, width: int = 640, height: int = 480, fps: int = 30, seed: int = 0, camera: str = "side"):
+        """RGB frames ``(height, width, 3)`` uint8 of one episode of the deterministic controller with
+        parameters ``theta (dim,)``, one per ``1/fps`` s; ``seed`` draws the wind, if any."""
+        from policysearch.tasks.mujoco_core import state_frames
+
+        yield from state_frames(self.model_path, self.episode_states(theta, seed), self.physics.timestep, width=width,
                                 height=height, fps=fps, camera=camera)

@@ -13,6 +13,10 @@ import numpy as np
 class EpisodicTask(Protocol):
     """A task that scores whole parameter vectors; returns are rewards (bigger is better).
 
+    A task whose optimizer should learn from another return than the one reported (a discounted
+    return, evaluated undiscounted as [TH] §4.2 does) returns ``(N, 2)``: column 0 is told to the
+    optimizer, column 1 goes into the run's metrics (``learning_and_reported``).
+
     Optional, for the evaluation backends (see ``evaluate_seeded``): ``deterministic = True``
     when returns use no randomness, or a method ``evaluate_seeded(thetas, seeds)`` whose row
     ``i`` depends only on ``thetas[i]`` and ``seeds[i]``.
@@ -57,13 +61,21 @@ def evaluate_seeded(task, thetas: np.ndarray, seeds) -> np.ndarray:
         returns = task.evaluate(thetas, None)
     else:
         returns = np.concatenate(
-            [np.asarray(task.evaluate(thetas[i : i + 1], np.random.default_rng(int(s))), dtype=float).reshape(1)
+            [np.asarray(task.evaluate(thetas[i : i + 1], np.random.default_rng(int(s))), dtype=float)
              for i, s in enumerate(seeds)]
         ) if len(seeds) else np.zeros(0)
     returns = np.asarray(returns, dtype=float)
-    if returns.shape != (thetas.shape[0],):
-        raise ValueError(f"{task!r} returned shape {returns.shape} for {thetas.shape[0]} samples; expected ({thetas.shape[0]},)")
+    n = thetas.shape[0]
+    if returns.shape not in ((n,), (n, 2)):
+        raise ValueError(f"{task!r} returned shape {returns.shape} for {n} samples; expected ({n},) "
+                         f"(or ({n}, 2): the return to learn from, the return to report)")
     return returns
+
+
+def learning_and_reported(returns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(learning (N,), reported (N,))`` of an ``evaluate`` result ``(N,)`` or ``(N, 2)``."""
+    returns = np.asarray(returns, dtype=float)
+    return (returns, returns) if returns.ndim == 1 else (returns[:, 0], returns[:, 1])
 
 
 # ---- step-based learning: the task runs a policy, the learner reads the episodes -----------------
@@ -95,7 +107,10 @@ class Episodes:
 
     ``terminated`` (failed: the task ended the episode, on any step including the last) and
     ``truncated`` (survived to the time limit) are exclusive; an episode is one or the other.
-    ``info`` holds per-episode arrays whose first axis is N (e.g. ``"states"``).
+    ``info`` holds per-episode arrays whose first axis is N (e.g. ``"states"``). Two keys have a
+    meaning: ``"final_observations" (N, O)``, the state after the last step of a survived episode
+    (step-based REPS continues the last transition there), and ``"reported" (N,)``, what a run
+    records of each episode instead of its return (e.g. successful hits).
     """
 
     observations: np.ndarray  # (N, T, O) observation before the action at step t
