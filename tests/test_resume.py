@@ -23,6 +23,9 @@ SETTINGS = (
     Setting(key="reinforce", task="cart-pole", optimizer="reinforce", exploration_std=1.0, iterations=12, repetitions=2,
             optimizer_options={"n_episodes": 10}),
     Setting(key="cmaes", task="ball-throw", optimizer="cmaes", initial_std=5.0, iterations=150, repetitions=2),
+    # reused transitions are large arrays: they live in checkpoints/arrays/, named by their content
+    Setting(key="step-reps", task="cart-pole", optimizer="step-reps", exploration_std=1.0, iterations=8, repetitions=2,
+            optimizer_options={"n_episodes": 20, "reuse_iterations": 2, "epsilon": 0.5}),
 )
 CONFIG = ExperimentConfig(name="killme", settings=SETTINGS)
 
@@ -102,6 +105,8 @@ def interrupted_copy(ref, tmp_path, settings_done=0.4):
     rows = (partial.run_dir / "metrics.csv").read_bytes()
     state["metrics_bytes"] = len(rows)
     (run_dir / "checkpoints" / "state.json").write_text(json.dumps(state))
+    shutil.copytree(partial.run_dir / "checkpoints" / "arrays", run_dir / "checkpoints" / "arrays", dirs_exist_ok=True)
+    assert len(list((run_dir / "checkpoints" / "arrays").glob("*.npy"))) > 0  # the reused transitions
     (run_dir / "metrics.csv").write_bytes(rows + b"pg,0,119,2400,-17.2,-3.0,5.0\r\npgpe,1,2")  # rows past it, one cut
     return run_dir
 
@@ -137,12 +142,15 @@ def test_a_damaged_checkpoint_is_named_and_nothing_is_touched(reference, tmp_pat
         (run_dir / "metrics.csv").write_bytes((run_dir / "metrics.csv").read_bytes()[:100])
     else:
         path.write_text(path.read_text().replace('"setting": "pgpe"', '"setting": "renamed"'))
-    before = {p.name: p.read_bytes() for p in (run_dir / "checkpoints").iterdir()}, (run_dir / "metrics.csv").read_bytes()
+    def files():
+        return {p: p.read_bytes() for p in (run_dir / "checkpoints").rglob("*") if p.is_file()}
+
+    before = files(), (run_dir / "metrics.csv").read_bytes()
     assert main(["resume", str(run_dir), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("policysearch: error:") and err.count("\n") == 1
     assert str(path) in err and ("delete" in err or "exactly as the run left it" in err)
-    after = {p.name: p.read_bytes() for p in (run_dir / "checkpoints").iterdir()}, (run_dir / "metrics.csv").read_bytes()
+    after = files(), (run_dir / "metrics.csv").read_bytes()
     assert after == before
 
 

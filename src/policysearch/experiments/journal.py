@@ -31,7 +31,7 @@ METRIC_COLUMNS = ("setting", "repetition", "iteration", "episodes", "mean_return
 STATE_FILE = "state.json"
 STATE_VERSION = 1
 ARRAY_DIR = "arrays"
-LARGE_ARRAY = 4096  # elements: from this size an array is stored as a .npy file beside state.json
+LARGE_ARRAY = 1024  # elements: from this size an array is stored as a .npy file beside state.json
 
 
 def _jsonable(obj):
@@ -56,7 +56,7 @@ class _ArrayStore:
             name = hashlib.sha256(data).hexdigest()
             path = self.directory / f"{name}.npy"
             if not path.exists():
-                self.directory.mkdir(exist_ok=True)
+                self.directory.mkdir(parents=True, exist_ok=True)
                 atomic_write(path, data)
             self.referenced.add(name)
             return {"__array__": name}

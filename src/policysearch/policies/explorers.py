@@ -276,13 +276,14 @@ class CorrelatedActionNoise:
     def perturb(self, rng: np.random.Generator, mean_actions, obs, t: int) -> np.ndarray:
         """Explorative actions ``(N, A)`` around the controller outputs ``mean_actions (N, A)``."""
         mean_actions = _check_rows("mean_actions", mean_actions, self.n_actions)
-        return mean_actions + rng.standard_normal(mean_actions.shape) @ self._chol.T
+        # einsum, not BLAS: the bits must not depend on the number of BLAS threads
+        return mean_actions + np.einsum("na,ba->nb", rng.standard_normal(mean_actions.shape), self._chol)
 
     def score(self, obs, actions, mean_actions, alive, weights=None) -> tuple[np.ndarray, np.ndarray]:
         """``d log pi_t / d f_t = Sigma^-1 (a_t - f_t)`` per step ``(N, T, A)``, and an empty ``(N, 0)``."""
         w = _weights(alive, weights)
         diff = np.asarray(actions) - np.asarray(mean_actions)
-        precision_diff = np.linalg.solve(self.covariance, diff.reshape(-1, self.n_actions).T).T.reshape(diff.shape)
+        precision_diff = np.einsum("...a,ba->...b", diff, np.linalg.inv(self.covariance))
         return w[..., None] * precision_diff, np.zeros((len(w), 0))
 
     def state_dict(self) -> dict:

@@ -60,6 +60,8 @@ def root_in_log_eta(slope: Callable[[float], float], eta_min: float, start: floa
     and solves with brentq in ``log eta``, where KL is smooth and eta spans many decades.
     Returns ``eta_min`` when ``slope(eta_min) >= 0``: the bound is inactive.
     """
+    if not (np.isfinite(start) and start > 0):  # a diverged warm start: from inf the bracket would never move
+        start = 1.0
     t_min, step = float(np.log(eta_min)), float(np.log(10.0))
     cache: dict[float, float] = {}
 

@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
 from policysearch._validation import as_float_array, check_choice, check_int, check_positive
 from policysearch.errors import NonFiniteError
@@ -152,27 +153,36 @@ def step_reps_dual(features, next_features, rewards, epsilon: float, *, l2: floa
     def value(x):
         t, v = x[0], x[1:]
         eta = float(np.exp(t))
-        delta = r + diff @ v
+        delta = r + np.einsum("mf,f->m", diff, v)
         top = float(delta.max())
         a = (delta - top) / eta
         log_mean_z = logsumexp(a) - log_n
         p = np.exp(a - logsumexp(a))
         g = eta * epsilon + top + eta * log_mean_z + 0.5 * l2 * float(v @ v)
         d_eta = epsilon + log_mean_z - float(p @ a)  # [TH] §3.2: eps + log mean Z + max/eta - sum p delta / eta
-        return g, np.concatenate([[eta * d_eta], p @ diff + l2 * v])
+        return g, np.concatenate([[eta * d_eta], np.einsum("m,mf->f", p, diff) + l2 * v])
 
-    eta0, v0 = (1.0, np.zeros(phi.shape[1])) if start is None else (float(start[0]), np.asarray(start[1], float))
-    if not (np.isfinite(eta0) and eta0 > 0) or v0.shape != (phi.shape[1],) or not np.all(np.isfinite(v0)):
-        eta0, v0 = 1.0, np.zeros(phi.shape[1])
-    x0 = np.concatenate([[np.log(max(eta0, eta_min))], v0])
+    cold = (0.0, np.zeros(phi.shape[1]))
+    starts = [cold]
+    if start is not None:
+        eta0, v0 = float(start[0]), np.asarray(start[1], float)
+        if np.isfinite(eta0) and eta0 > 0 and v0.shape == cold[1].shape and np.all(np.isfinite(v0)):
+            starts.insert(0, (np.log(max(eta0, eta_min)), v0))
     bounds = [(np.log(eta_min), None)] + [(None, None)] * phi.shape[1]
-    result = minimize(value, x0, jac=True, method="L-BFGS-B", bounds=bounds,
-                      options={"ftol": 1e-15, "gtol": 1e-11, "maxiter": 5000, "maxcor": 30})
-    v = result.x[1:]
-    delta = r + diff @ v
+    t_max = np.log(1e12)  # beyond this eta the weights are uniform to 1e-12: the optimiser ran away
+    t, v = 0.0, cold[1]  # if every start fails: no value function, the rewards' own weights
+    for t0, v0 in starts:  # a warm start that fails (L-BFGS-B stepping log eta off to 1e3) falls back to a cold one
+        with threadpool_limits(limits=1, user_api="blas"):  # L-BFGS-B's steps differ in the last bits with BLAS threads
+            with np.errstate(over="ignore", invalid="ignore"):
+                result = minimize(value, np.concatenate([[t0], v0]), jac=True, method="L-BFGS-B", bounds=bounds,
+                                  options={"ftol": 1e-15, "gtol": 1e-11, "maxiter": 5000, "maxcor": 30})
+        if np.all(np.isfinite(result.x)) and result.x[0] <= t_max:
+            t, v = float(result.x[0]), result.x[1:]
+            break
+    delta = r + np.einsum("mf,f->m", diff, v)
     shifted = delta - delta.max()
     # g is convex in eta with g'(eta) = epsilon - KL: its root makes the bound hold exactly for this v
-    eta = root_in_log_eta(lambda e: epsilon - kl_and_weights(shifted / e)[0], eta_min, start=float(np.exp(result.x[0])))
+    eta = root_in_log_eta(lambda e: epsilon - kl_and_weights(shifted / e)[0], eta_min, start=float(np.exp(t)))
     kl, w = kl_and_weights(shifted / eta)
     return DualSolution(w, eta, v, kl, float(value(np.concatenate([[np.log(eta)], v]))[0]))
 
@@ -184,11 +194,12 @@ def weighted_linear_gaussian(policy_features, actions, weights, ridge: float = 0
     ``(X (P, A), Sigma (A, A))``; ``ridge`` is relative to the mean diagonal of ``F^T D F``.
     """
     f, a, w = np.asarray(policy_features, float), np.asarray(actions, float), np.asarray(weights, float)
-    gram = f.T @ (w[:, None] * f)
+    # einsum, not BLAS, for the sums over M: their order, and so the bits, must not depend on BLAS threads
+    gram = np.einsum("mi,m,mj->ij", f, w, f)
     lam = ridge * float(np.mean(np.diag(gram)))
-    coef = np.linalg.solve(gram + lam * np.eye(f.shape[1]), f.T @ (w[:, None] * a))
-    resid = a - f @ coef
-    cov = (w[:, None] * resid).T @ resid / w.sum()
+    coef = np.linalg.solve(gram + lam * np.eye(f.shape[1]), np.einsum("mi,m,ma->ia", f, w, a))
+    resid = a - np.einsum("mi,ia->ma", f, coef)
+    cov = np.einsum("ma,m,mb->ab", resid, w, resid) / w.sum()
     return coef, 0.5 * (cov + cov.T)
 
 

@@ -29,6 +29,7 @@ JOINTS = ("shoulder_yaw", "shoulder_pitch", "upper_arm_roll", "elbow", "wrist_ro
 Q0 = np.array([0.0, 0.0, 0.0, np.pi / 2, 0.0, 0.0, -np.pi / 2])  # [TH] eq. 4.3
 TARGET = np.array([0.0, -0.545, -0.7])  # [TH] §4.1: ball start and desired apex (m)
 RACKET_CENTRE = TARGET - np.array([0.0, 0.0, 0.2])
+EVALUATION_CHUNK = 64  # rows simulated at once by BallBouncing.evaluate (bounds memory)
 BALL_MODES = {"z": "ball_bouncing_z.xml", "yz": "ball_bouncing_yz.xml", "free": "ball_bouncing.xml"}
 
 
@@ -276,8 +277,14 @@ class BallBouncing:
         return np.stack([returns, reported.astype(float)], axis=1)
 
     def evaluate(self, thetas, rng=None) -> np.ndarray:
-        """``thetas (N, dim)`` (finite) -> returns ``(N,)``; the ball bounces in C, batched over N."""
-        return self.returns_of(self.simulate(thetas))
+        """``thetas (N, dim)`` (finite) -> returns ``(N,)``; the ball bounces in C, batched over N.
+
+        Rows are simulated ``EVALUATION_CHUNK`` at a time: a row's states take ~1.6 MB, and a run
+        evaluates many repetitions' samples in one batch."""
+        thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
+        parts = [self.returns_of(self.simulate(thetas[lo:lo + EVALUATION_CHUNK]))
+                 for lo in range(0, thetas.shape[0], EVALUATION_CHUNK)]
+        return np.concatenate(parts) if parts else np.zeros((0,) if self.report == "return" else (0, 2))
 
     def trace(self, theta) -> tuple[np.ndarray, np.ndarray, str, str]:
         """``(time (T,) s, ball height over the racket centre (T,) m, axis label, note)`` of one

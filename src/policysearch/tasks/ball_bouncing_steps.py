@@ -75,7 +75,7 @@ class BallBouncingHits:
         dt = self.physics.timestep
         self.hit_duration = check_positive("hit_duration", hit_duration)
         self.window_steps = int(round(check_positive("window", window) / dt))
-        self.probe_steps = int(round(0.6 / dt))  # first simulation stage of a hit (see _until_apex)
+        self.probe_steps = int(round(0.5 / dt))  # first simulation stage of a hit (see _until_apex)
         # the phase decays to exp(-8/3) over the movement, as [HW]'s 1 s DMP does
         self.dmp = DMP(n_dof=len(self.joints), n_basis=n_basis, n_steps=int(round(hit_duration / dt)), dt=dt,
                        alpha_x=8.0 / 3.0 / hit_duration)
