@@ -7,8 +7,9 @@ holding a constant target. Against it, in the same process:
   integrated in numpy, then the episodes run through ``mujoco.rollout``), on 1 and 2 threads;
 * a closed-loop numpy PD controller over the whole batch every step (``Simulation.lockstep``),
   the form a feedback controller needs;
-* ``ball-bouncing-hits`` ``run`` of 64 episodes of the designed hit (steps simulated, counting
-  each hit's whole window).
+* ``ball-bouncing-hits`` ``run`` of 64 episodes of the designed hit, simulating each hit's whole
+  1 s window (the baseline) and in two stages (the first 0.5 s, then the rest only where no apex
+  came yet: the default).
 
     python benchmarks/bench_mujoco.py [--episodes 64] [--repeats 3]
 """
@@ -67,12 +68,14 @@ def main() -> None:
 
     hits = BallBouncingHits()
     designed = lambda obs, t: np.zeros((obs.shape[0], hits.action_dim))  # noqa: E731
-    started = time.perf_counter()
-    episodes = hits.run(designed, n, np.random.default_rng(0))
-    seconds = time.perf_counter() - started
-    simulated = int(episodes.alive.sum()) * hits.window_steps
-    print(f"ball-bouncing-hits run ({int(episodes.alive.sum())} hits):  {simulated / seconds / 1e3:7.1f} k steps/s = "
-          f"{simulated / seconds / raw:4.2f}x raw")
+    for label, probe in (("one stage, whole 1 s window", hits.window_steps), ("two stages (default)", hits.probe_steps)):
+        hits.probe_steps = probe  # the baseline: every hit simulates its whole window
+        started = time.perf_counter()
+        episodes = hits.run(designed, n, np.random.default_rng(0))
+        seconds = time.perf_counter() - started
+        n_hits = int(episodes.alive.sum())
+        print(f"ball-bouncing-hits run, {label}: {n_hits} hits in {seconds:.2f} s = {n_hits / seconds:6.0f} hits/s, "
+              f"{n_hits * probe / seconds / raw:4.2f}x raw steps/s")
 
 
 if __name__ == "__main__":

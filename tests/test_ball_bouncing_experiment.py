@@ -75,9 +75,10 @@ def test_the_two_stage_hit_matches_one_whole_window_rollout():
     states = np.tile(task.release_state, (6, 1))
     states[-2:] = task.physics.initial_state(ball_position=TARGET + [0.0, 0.0, 0.5])  # apex after the first stage
     actions = 0.02 * rng.standard_normal((6, task.action_dim))
-    controls = task.physics.controls(task.movement(states, actions))
-    staged = task._until_apex(states, controls)
-    whole = task.physics.sim.rollout(states, controls)
+    staged = task._until_apex(states, actions)
+    whole = task.physics.sim.rollout(states, task.physics.controls(task.movement(states, actions)))
+    short = task.movement(states, actions, 100)  # integrating less gives the same first steps
+    assert np.array_equal(short.position, task.movement(states, actions).position[:, :100])
     found = task._apexes(task.physics.ball_position(whole), task.physics.ball_velocity(whole))
     end = found.argmax(axis=1)
     assert found.any(axis=1).all() and end.max() > task.probe_steps  # both stages are exercised

@@ -23,7 +23,7 @@ from policysearch.tasks.cartpole import (
     upright_linearisation,
 )
 from policysearch.tasks.cartpole_env import ENV_ID, CartPoleBalanceEnv
-from policysearch.tasks.gym_adapter import GymEpisodicTask, GymStepTask
+from policysearch.tasks.gym_adapter import GymEpisodicTask
 
 CFG = CartPoleConfig()
 COMPAT = CartPoleConfig(pybrain2010_compat=True)

@@ -255,18 +255,22 @@ def _save(fig, run, name: str) -> list[Path]:
     return paths
 
 
-def plot_figure(run, figure: Figure) -> list[Path]:
-    """One figure of the config as PNG and PDF; returns the paths."""
+def plot_figure(run, figure: Figure, notes: list | None = None) -> list[Path]:
+    """One figure of the config as PNG and PDF; returns the paths. A trace figure appends its
+    legend lines to ``notes``, if given (the summary lists them)."""
     fig, ax = _pyplot().subplots(figsize=(7, 4.2 + 0.14 * _legend_rows(figure)), layout="constrained")
-    draw(ax, run, figure)
+    draw(ax, run, figure, notes=notes)
     return _save(fig, run, figure.name)
 
 
-def draw(ax, run, figure: Figure, legend_size: float = 8) -> None:
-    (draw_traces if figure.kind == "trace" else draw_curves)(ax, run, figure, legend_size)
+def draw(ax, run, figure: Figure, legend_size: float = 8, notes: list | None = None) -> None:
+    if figure.kind == "trace":
+        draw_traces(ax, run, figure, legend_size, notes)
+    else:
+        draw_curves(ax, run, figure, legend_size)
 
 
-def draw_traces(ax, run, figure: Figure, legend_size: float = 8) -> None:
+def draw_traces(ax, run, figure: Figure, legend_size: float = 8, notes: list | None = None) -> None:
     """``task.trace(theta) -> (time, values, ylabel, note)`` of the final mean of each setting's
     repetition with the best final return (settings whose task has no ``trace`` are left out)."""
     from policysearch.experiments.registry import make_task
@@ -286,6 +290,8 @@ def draw_traces(ax, run, figure: Figure, legend_size: float = 8) -> None:
         (line,) = ax.plot(time, values, lw=0.8)
         handles.append(line)
         labels.append(f"{_label(res.setting, settings)}, repetition {best}: {note}")
+        if notes is not None:
+            notes.append(f"`{key}`, repetition {best} (best final return): {note}")
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(run.config.render(figure.title, figure.settings), fontsize=10)

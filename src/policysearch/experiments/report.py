@@ -248,6 +248,10 @@ def summary_markdown(run) -> str:
         lines += ["", "## Task warnings", "", "Episodes the tasks flagged (counted over the run and its resumes, "
                   "warnings.json):", ""]
         lines += [f"- {kind}: **{count}** episode{'s' if count != 1 else ''}" for kind, count in run.task_warnings.items()]
+    for name, notes in (getattr(run, "trace_notes", None) or {}).items():
+        title = next(f.title for f in cfg.figures if f.name == name)
+        lines += ["", f"## {cfg.render(title)}", "", "The final mean of each setting's best repetition, replayed "
+                  f"once (figure `{name}`):", ""] + [f"- {note}" for note in notes]
     if run.figures:
         lines += ["", "## Figures", "",
                   "Mean over repetitions with its band; on a log (cost) axis the band is drawn as mean ×/÷ "
@@ -269,9 +273,10 @@ def write_report(run, progress=None) -> None:
     total = len(figures) + overview + 1
     tell = progress or (lambda done, total, name: None)
     tell(0, total, figures[0].name if figures else "summary.md")  # what is being drawn now
-    run.figures = []
+    run.figures, run.trace_notes = [], {}
     for done, figure in enumerate(figures, start=1):
-        run.figures += plot_figure(run, figure)
+        notes = run.trace_notes.setdefault(figure.name, []) if figure.kind == "trace" else None
+        run.figures += plot_figure(run, figure, notes)
         tell(done, total, figure.name)
     if overview:
         run.figures += plot_overview(run, figures)

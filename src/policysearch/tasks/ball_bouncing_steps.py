@@ -128,17 +128,19 @@ class BallBouncingHits:
         """Observations ``(n, 6)``: ball position - TARGET (m), ball velocity (m/s)."""
         return np.concatenate([self.physics.ball_position(states) - TARGET, self.physics.ball_velocity(states)], axis=-1)
 
-    def movement(self, states: np.ndarray, actions: np.ndarray) -> DMPTrajectory:
-        """Desired joint trajectories ``(n, window, 7)`` of ``actions (n, action_dim)`` from ``states (n, nstate)``."""
+    def movement(self, states: np.ndarray, actions: np.ndarray, n_steps: int | None = None) -> DMPTrajectory:
+        """Desired joint trajectories ``(n, n_steps, 7)`` (default: the whole window) of ``actions
+        (n, action_dim)`` from ``states (n, nstate)``."""
+        n_steps = self.window_steps if n_steps is None else n_steps
         absolute = self.nominal + actions
         n, dof, k = absolute.shape[0], len(self.joints), self.dmp.n_basis
         q, qd = self.physics.joints(states)
         weights = absolute[:, : dof * k].reshape(n, dof, k) * (self.dmp.alpha * self.dmp.beta)
         duration = np.maximum(absolute[:, -1], 0.1 * self.hit_duration)
         own = self.dmp.integrate(weights, q[:, self.joint_index] - Q0[self.joint_index], np.zeros(dof),
-                                 qd[:, self.joint_index], tau=self.hit_duration / duration, n_steps=self.window_steps)
-        position = np.broadcast_to(Q0, (n, self.window_steps, 7)).copy()
-        velocity = np.zeros((n, self.window_steps, 7))
+                                 qd[:, self.joint_index], tau=self.hit_duration / duration, n_steps=n_steps)
+        position = np.broadcast_to(Q0, (n, n_steps, 7)).copy()
+        velocity = np.zeros((n, n_steps, 7))
         position[..., self.joint_index] += own.position
         velocity[..., self.joint_index] = own.velocity
         return DMPTrajectory(position, velocity, np.zeros_like(velocity))
@@ -151,8 +153,7 @@ class BallBouncingHits:
         up, and whether the simulation became unstable. A list given as ``segments`` receives each
         row's states up to that point ``(steps_i, nstate)`` (for drawing).
         """
-        controls = self.physics.controls(self.movement(states, actions))
-        segment = self._until_apex(states, controls)
+        segment = self._until_apex(states, actions)
         failed = unstable(segment)
         segment[failed] = states[failed, None]  # their reward is replaced below; keep the maths finite
         ball = self.physics.ball_position(segment)
@@ -179,18 +180,22 @@ class BallBouncingHits:
         # starting at an apex (v_z <= 0), the first + to - turn of v_z follows a racket contact
         return apex_mask(ball[..., 2] - RACKET_CENTRE[2], ball_velocity[..., 2], self.min_apex_height)
 
-    def _until_apex(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
-        """States ``(n, window, nstate)`` of ``controls (n, window, nu)``, simulated in two stages:
-        the first ``probe_steps`` for every row, the rest only for rows with no apex yet (a good hit
-        peaks after about 0.4 s of the 1 s window); after its apex a row repeats its last state."""
+    def _until_apex(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """States ``(n, window, nstate)`` of the movements ``actions (n, action_dim)``, simulated in
+        two stages: the first ``probe_steps`` for every row, the rest only for rows with no apex yet
+        (a good hit peaks after about 0.4 s of the 1 s window); after its apex a row repeats its
+        last state. The movement is integrated as far as each stage needs (its steps do not
+        depend on how far it is integrated)."""
         probe = min(self.probe_steps, self.window_steps)
-        first = self.physics.sim.rollout(states, controls[:, :probe])
+        controls = self.physics.controls(self.movement(states, actions, probe))
+        first = self.physics.sim.rollout(states, controls)
         segment = np.repeat(first[:, -1:], self.window_steps, axis=1)
         segment[:, :probe] = first
         apexes = self._apexes(self.physics.ball_position(first), self.physics.ball_velocity(first))
         rest = np.flatnonzero(~apexes.any(axis=1) & ~unstable(first))
         if rest.size and probe < self.window_steps:
-            segment[rest, probe:] = self.physics.sim.rollout(first[rest, -1], controls[rest, probe:])
+            controls = self.physics.controls(self.movement(states[rest], actions[rest]))
+            segment[rest, probe:] = self.physics.sim.rollout(first[rest, -1], controls[:, probe:])
         return segment
 
     def perturb(self, states: np.ndarray, rngs) -> np.ndarray:
