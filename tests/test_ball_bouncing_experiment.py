@@ -69,6 +69,28 @@ def test_a_task_returning_a_wrong_shape_is_named():
     assert [x.tolist() for x in learning_and_reported(np.array([1.0, 2.0]))] == [[1.0, 2.0], [1.0, 2.0]]
 
 
+class NoisyRows:
+    """A task with neither ``evaluate_seeded`` nor ``deterministic``: evaluated one row at a time."""
+
+    dim = 1
+
+    def __init__(self, reported: bool) -> None:
+        self.reported = reported
+
+    def evaluate(self, thetas, rng):
+        value = float(thetas[0, 0] + rng.random())  # a scalar, as a hand-written task may return
+        return np.array([[value, 2 * value]]) if self.reported else value
+
+
+def test_a_task_evaluated_row_by_row_may_return_a_scalar_or_a_reported_pair():
+    thetas, seeds = np.arange(3.0)[:, None], np.arange(3)
+    plain = evaluate_seeded(NoisyRows(False), thetas, seeds)
+    pair = evaluate_seeded(NoisyRows(True), thetas, seeds)
+    expected = [t + np.random.default_rng(s).random() for t, s in zip(range(3), seeds)]
+    assert plain.shape == (3,) and np.allclose(plain, expected)
+    assert pair.shape == (3, 2) and np.allclose(pair, np.stack([expected, 2 * np.array(expected)], axis=1))
+
+
 def test_the_two_stage_hit_matches_one_whole_window_rollout():
     task = BallBouncingHits(ball="yz")
     rng = np.random.default_rng(0)

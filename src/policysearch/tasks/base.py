@@ -61,8 +61,7 @@ def evaluate_seeded(task, thetas: np.ndarray, seeds) -> np.ndarray:
         returns = task.evaluate(thetas, None)
     else:
         returns = np.concatenate(
-            [np.asarray(task.evaluate(thetas[i : i + 1], np.random.default_rng(int(s))), dtype=float)
-             for i, s in enumerate(seeds)]
+            [_one_row(task.evaluate(thetas[i : i + 1], np.random.default_rng(int(s)))) for i, s in enumerate(seeds)]
         ) if len(seeds) else np.zeros(0)
     returns = np.asarray(returns, dtype=float)
     n = thetas.shape[0]
@@ -70,6 +69,12 @@ def evaluate_seeded(task, thetas: np.ndarray, seeds) -> np.ndarray:
         raise ValueError(f"{task!r} returned shape {returns.shape} for {n} samples; expected ({n},) "
                          f"(or ({n}, 2): the return to learn from, the return to report)")
     return returns
+
+
+def _one_row(returns) -> np.ndarray:
+    """One sample's result as ``(1,)`` (a scalar or a 1-vector) or ``(1, 2)`` (learning, reported)."""
+    returns = np.asarray(returns, dtype=float)
+    return returns.reshape(1) if returns.size == 1 else returns.reshape(1, -1)
 
 
 def learning_and_reported(returns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
