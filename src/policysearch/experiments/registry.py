@@ -185,6 +185,11 @@ def _vector(name: str, value, dim: int) -> np.ndarray:
     return np.broadcast_to(arr, (dim,)).copy()
 
 
+def default_exploration(name: str) -> str:
+    """The explorer a step-based learner uses unless a setting names one (StepREPS: "correlated")."""
+    return getattr(STEP_LEARNERS[name][0], "default_exploration", "gaussian")
+
+
 def _make_step_learner(name: str, options: dict, dim: int, initial_mean, exploration_std, task):
     from policysearch.tasks.base import StepTask
 
@@ -193,7 +198,7 @@ def _make_step_learner(name: str, options: dict, dim: int, initial_mean, explora
         raise ValueError(f"optimizer {name!r} explores in action space and needs a step task (tasks.base.StepTask "
                          f"with a controller, e.g. cart-pole), got {task!r}")
     cls, config_cls = STEP_LEARNERS[name]
-    explorer_name = options.pop("exploration", getattr(cls, "default_exploration", "gaussian"))
+    explorer_name = options.pop("exploration", default_exploration(name))
     if explorer_name not in EXPLORERS:
         raise ValueError(f"unknown exploration {explorer_name!r}; available: {', '.join(EXPLORERS)}")
     explorer_options = dict(options.pop("exploration_options", {}))
@@ -238,5 +243,5 @@ def optimizer_options_used(name: str, options: dict) -> dict:
     config = registry[name][1](**own)
     used = {k: v for k, v in asdict(config).items() if v is not None}
     if name in STEP_LEARNERS:
-        used["exploration"] = getattr(registry[name][0], "default_exploration", "gaussian")
+        used["exploration"] = default_exploration(name)
     return {**used, **options}

@@ -60,6 +60,17 @@ class StepLearner(Protocol):
 
 
 
+def learner_state(learner) -> dict:
+    """What every step-based learner's ``state_dict`` holds: config, controller parameters,
+    iteration and explorer."""
+    return {
+        "config": asdict(learner.config),
+        "params": learner._params.copy(),
+        "iteration": learner.iteration,
+        "explorer": learner.explorer.state_dict(),
+    }
+
+
 def _check_config(cfg) -> None:
     check_positive("learning_rate", cfg.learning_rate)
     check_int("n_episodes", cfg.n_episodes, 2)
@@ -192,12 +203,7 @@ class _StepLearner:
         self.update(episodes)
 
     def state_dict(self) -> dict:
-        return {
-            "config": asdict(self.config),
-            "params": self._params.copy(),
-            "iteration": self.iteration,
-            "explorer": self.explorer.state_dict(),
-        }
+        return learner_state(self)
 
     @classmethod
     def from_state_dict(cls, state: dict, controller):

@@ -25,7 +25,7 @@ starts from the previous solution.
 from __future__ import annotations
 
 import numbers
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
@@ -37,6 +37,8 @@ from policysearch.policies.controllers import LinearController
 from policysearch.policies.explorers import CorrelatedActionNoise
 from policysearch.policies.stochastic import StochasticPolicy
 from policysearch.search.base import resolve_config
+from policysearch.search.baselines import normalize_returns
+from policysearch.search.step_based import learner_state
 from policysearch.search.reps import kl_and_weights, logsumexp, root_in_log_eta
 from policysearch.tasks.base import check_episodes
 
@@ -315,8 +317,7 @@ class StepREPS:
         rewards = data.rewards
         if cfg.standardize:
             phi, phi_next = _standardize(phi, phi_next)
-            spread = float(np.std(rewards))
-            rewards = (rewards - rewards.mean()) / spread if spread > 0 else rewards - rewards.mean()
+            rewards = normalize_returns("standardize-returns", rewards)
         solution = step_reps_dual(phi, phi_next, rewards, cfg.epsilon, l2=cfg.l2, eta_min=cfg.eta_min, start=self._start)
         coef, cov = weighted_linear_gaussian(self._policy_features(data.observations), data.actions, solution.weights,
                                              cfg.policy_ridge)
@@ -335,10 +336,7 @@ class StepREPS:
 
     def state_dict(self) -> dict:
         return {
-            "config": asdict(self.config),
-            "params": self._params.copy(),
-            "iteration": self.iteration,
-            "explorer": self.explorer.state_dict(),
+            **learner_state(self),
             "history": [t.as_dict() for t in self._history],
             "start": None if self._start is None else [self._start[0], self._start[1].copy()],
             "last_eta": self.last_eta,
