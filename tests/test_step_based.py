@@ -164,7 +164,7 @@ def test_sde_scores_match_finite_differences_in_sigma_hat():
     # given s, a_j ~ N(f_j(s), sum_i (s_i sigma_hat_ji)^2) ([RS10] eq. 25); eq. 27 is d/d sigma_hat
     ctrl, params = _Tanh(3, 2), np.random.default_rng(2).standard_normal(6) * 0.5
     sigma_hat = np.array([[0.3, 0.8, 0.1], [1.2, 0.05, 0.6]])
-    explorer = StateDependentExploration(3, 2, sigma_hat)
+    explorer = StateDependentExploration(3, 2, sigma_hat, score="per-step")
     ep = _explorative_episodes(ctrl, params, explorer, seed=3)
 
     def loglik(theta, s_hat):
@@ -263,7 +263,7 @@ def test_sde_reinforce_gradient_is_exact_for_one_step_and_overcounts_longer_epis
         learner = StepREINFORCE(
             _Linear(2),
             THETA,
-            StateDependentExploration(2, 1, SIGMA),
+            StateDependentExploration(2, 1, SIGMA, score="per-step"),
             n_episodes=40_000,
             baseline="mean",
             learn_exploration=True,

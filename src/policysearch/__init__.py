@@ -1,7 +1,7 @@
 """policysearch: learning robot skills by policy search over movement primitives.
 
 Importing the package registers its gymnasium environments (``policysearch/CartPoleBalance-v0``,
-``policysearch/BallBouncing-v0``)
+``policysearch/BallBouncing-v0``, ``policysearch/BallCatching-v0``)
 by entry point, without importing the simulators themselves.
 """
 
@@ -13,7 +13,8 @@ except _metadata.PackageNotFoundError:  # running from a source tree that was ne
     __version__ = "0+unknown"
 
 GYM_ENVIRONMENTS = {"policysearch/CartPoleBalance-v0": "policysearch.tasks.cartpole_env:CartPoleBalanceEnv",
-                    "policysearch/BallBouncing-v0": "policysearch.tasks.ball_bouncing_env:BallBouncingEnv"}
+                    "policysearch/BallBouncing-v0": "policysearch.tasks.ball_bouncing_env:BallBouncingEnv",
+                    "policysearch/BallCatching-v0": "policysearch.tasks.ball_catching_env:BallCatchingEnv"}
 
 
 def _register_environments() -> None:

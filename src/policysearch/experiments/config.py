@@ -97,6 +97,26 @@ class Comparison:
 
 
 @dataclass(frozen=True)
+class FinalTest:
+    """A test of every repetition's final policy that summary.md reports: the setting's task
+    method ``method(final_means (R, dim)) -> (R,)`` scores each repetition's final mean (e.g. the
+    fraction of fixed release points a ball-catching policy catches); a repetition succeeds when
+    its score is >= ``threshold``. ``stated``: setting key -> what the reproduced paper says of it,
+    printed beside the measured counts."""
+
+    method: str
+    label: str = ""  # what a success is called in the summary; default: the method's name
+    threshold: float = 1.0
+    stated: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.method.isidentifier():
+            raise ValueError(f"final_test method must be a task method's name, got {self.method!r}")
+        if isinstance(self.threshold, bool) or not isinstance(self.threshold, (int, float)) or not math.isfinite(self.threshold):
+            raise ValueError(f"final_test threshold must be a finite number, got {self.threshold!r}")
+
+
+@dataclass(frozen=True)
 class ExperimentConfig:
     name: str
     settings: tuple[Setting, ...]
@@ -109,6 +129,7 @@ class ExperimentConfig:
     success_window: int = 50  # episodes in the running mean that must exceed a success threshold
     function_table: FunctionTable | None = None  # optional: evaluations-to-target on test functions
     quick: dict = field(default_factory=dict)  # what --quick keeps: repetitions, settings (keys), iterations (a cap)
+    final_test: FinalTest | None = None  # optional: a test of each repetition's final policy
 
     def __post_init__(self) -> None:
         check_choice("on_divergence", self.on_divergence, DIVERGENCE_POLICIES)
@@ -131,6 +152,8 @@ class ExperimentConfig:
             missing = {comp.better, comp.worse} - known
             if missing:
                 raise ValueError(f"comparison {comp.claim!r} names unknown settings {sorted(missing)}")
+        if self.final_test is not None and set(self.final_test.stated) - known:
+            raise ValueError(f"final_test stated names unknown settings {sorted(set(self.final_test.stated) - known)}")
 
     def setting(self, key: str) -> Setting:
         return next(s for s in self.settings if s.key == key)
@@ -173,6 +196,9 @@ class ExperimentConfig:
         comparisons = tuple(Comparison(**c) for c in data.pop("comparisons", []))
         if "function_table" in data:
             data["function_table"] = FunctionTable(**data["function_table"])
+        if "final_test" in data:
+            _check_keys("final_test", data["final_test"], FinalTest)
+            data["final_test"] = FinalTest(**data["final_test"])
         return cls(settings=tuple(settings), figures=figures, comparisons=comparisons, **data)
 
 
@@ -212,8 +238,11 @@ def quick_version(config: ExperimentConfig, repetitions: int = 3) -> ExperimentC
     if table is not None:
         dims = tuple(d for d in table.dims if d <= 10) or table.dims[:1]
         table = replace(table, seeds=min(table.seeds, repetitions), dims=dims)
+    final_test = config.final_test
+    if final_test is not None:
+        final_test = replace(final_test, stated={k: v for k, v in final_test.stated.items() if k in keep})
     return replace(config, name=f"{config.name}-quick", settings=settings, function_table=table, figures=figures,
-                   comparisons=comparisons, quick={})
+                   comparisons=comparisons, quick={}, final_test=final_test)
 
 
 def preset_names() -> list[str]:

@@ -58,6 +58,7 @@ TASKS = LazyRegistry({
     "cart-pole": "policysearch.tasks.cartpole:CartPoleBalance",
     "ball-bouncing": "policysearch.tasks.ball_bouncing:BallBouncing",
     "ball-bouncing-hits": "policysearch.tasks.ball_bouncing_steps:BallBouncingHits",
+    "ball-catching": "policysearch.tasks.ball_catching:BallCatching",
     **{name: f"policysearch.tasks.functions:{name.capitalize()}" for name in FUNCTION_NAMES},
 })
 OPTIMIZERS = LazyRegistry({

@@ -203,6 +203,77 @@ def _comparison_rows(run) -> list[str]:
     return lines
 
 
+def final_test_scores(run) -> dict:
+    """``{setting key: scores (R,)}`` of the config's ``final_test`` on each repetition's final mean
+    (NaN for a repetition that diverged or finished no iteration)."""
+    from policysearch.experiments.registry import make_task
+
+    test, out = run.config.final_test, {}
+    for key, res in run.results.items():
+        scores = np.full(res.setting.repetitions, np.nan)
+        counts = iterations_recorded(res)
+        usable = [r for r in range(len(scores)) if counts[r] > 0 and res.diverged_at[r] < 0 and r < len(res.final_means)
+                  and np.all(np.isfinite(np.asarray(res.final_means[r], dtype=float)))]
+        if usable:
+            task = make_task(res.setting.task, res.setting.task_options)
+            method = getattr(task, test.method, None)
+            if not callable(method):
+                raise ValueError(f"final_test: task {res.setting.task!r} has no method {test.method!r}")
+            means = np.stack([np.asarray(res.final_means[r], dtype=float) for r in usable])
+            scores[usable] = np.asarray(method(means), dtype=float).reshape(len(usable))
+        out[key] = scores
+    return out
+
+
+def final_test_csv(scores: dict) -> bytes:
+    """``setting,repetition,score`` rows of ``final_test_scores``."""
+    rows = ["setting,repetition,score"]
+    rows += [f"{key},{rep},{score!r}" for key, values in scores.items() for rep, score in enumerate(values.tolist())]
+    return ("\n".join(rows) + "\n").encode()
+
+
+def _final_test_table(run) -> list[str]:
+    from scipy import stats as scipy_stats
+
+    from policysearch.experiments.stats import mean_ci, wilson_interval
+
+    test = run.config.final_test
+    label = test.label or test.method
+    lines = ["", f"## Final policies: {label}", "",
+             f"Each repetition's final mean replayed without exploration by the task's `{test.method}` (score in "
+             f"final_test.csv); a repetition counts as *{label}* when its score is >= {_fmt(test.threshold)}. "
+             "Successes with their Wilson 95% interval; mean score with its 95% Student-t interval.", "",
+             f"| setting | {label} (of n) | 95% interval | mean score ± 95% CI | stated in the paper |",
+             "|---|---|---|---|---|"]
+    successes = {}
+    for key, scores in run.final_test.items():
+        have = scores[np.isfinite(scores)]
+        k, n = int(np.sum(have >= test.threshold)), int(have.size)
+        successes[key] = (k, n)
+        low, high = wilson_interval(k, n)
+        mean, half, _ = mean_ci(have[:, None]) if n else (np.array([np.nan]), np.array([np.nan]), None)
+        lines.append(f"| `{key}` | {k}/{n} | {_fmt(low)}-{_fmt(high)} | {_fmt(mean[0])} ± {_fmt(half[0])} | "
+                     f"{test.stated.get(key, '')} |")
+    pairs = {}
+    for comp in run.config.comparisons:  # one row per pair of settings (a pair may be compared twice)
+        if comp.better in successes and comp.worse in successes:
+            pairs.setdefault((comp.better, comp.worse), comp)
+    pairs = list(pairs.values())
+    if pairs:
+        lines += ["", f"Comparisons of the counts (one-sided Fisher exact test that the first setting is {label} "
+                  "more often):", "", f"| claim | {label}: first / second | p | holds |", "|---|---|---|---|"]
+        for comp in pairs:
+            (ka, na), (kb, nb) = successes[comp.better], successes[comp.worse]
+            if na and nb:
+                p = float(scipy_stats.fisher_exact([[ka, na - ka], [kb, nb - kb]], alternative="greater").pvalue)
+                verdict = "yes" if p < 0.05 else "not significant"
+            else:
+                p, verdict = float("nan"), "n/a"
+            claim = run.config.render(comp.claim, (comp.better, comp.worse))
+            lines.append(f"| {claim} | {ka}/{na} / {kb}/{nb} | {p:.2g} | {verdict} |")
+    return lines
+
+
 def _unfinished(run) -> bool:
     return any(not finished_repetitions(res).all() for res in run.results.values())
 
@@ -242,6 +313,8 @@ def summary_markdown(run) -> str:
         ]
     if cfg.success and run.results:
         lines += _success_table(run)
+    if getattr(run, "final_test", None):
+        lines += _final_test_table(run)
     if run.function_table:
         lines += ["", "## Test functions", "", run.function_table.rstrip()]
     if getattr(run, "task_warnings", None):
@@ -274,6 +347,9 @@ def write_report(run, progress=None) -> None:
     tell = progress or (lambda done, total, name: None)
     tell(0, total, figures[0].name if figures else "summary.md")  # what is being drawn now
     run.figures, run.trace_notes = [], {}
+    if run.config.final_test is not None and run.results:
+        run.final_test = final_test_scores(run)
+        atomic_write(run.run_dir / "final_test.csv", final_test_csv(run.final_test))
     for done, figure in enumerate(figures, start=1):
         notes = run.trace_notes.setdefault(figure.name, []) if figure.kind == "trace" else None
         run.figures += plot_figure(run, figure, notes)

@@ -42,6 +42,7 @@ class RunResult:
     figures: list[Path] = field(default_factory=list)
     function_table: str | None = None  # markdown, when the config asked for one
     task_warnings: dict = field(default_factory=dict)  # {kind: episodes} from warnings.json
+    final_test: dict = field(default_factory=dict)  # {setting: scores (R,)} when the config has a final_test
 
     @property
     def summary_path(self) -> Path:

@@ -44,3 +44,15 @@ def welch_difference(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple
             return diff, float("inf")
         dof = se2**2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
         return diff, float(stats.t.ppf(0.5 + level / 2, dof) * np.sqrt(se2))
+
+
+def wilson_interval(successes: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval ``(low, high)`` of a success probability from ``successes`` of ``n``
+    (Wilson 1927; well-behaved at 0 and n successes, unlike the normal approximation)."""
+    if n <= 0:
+        return float("nan"), float("nan")
+    z = float(stats.norm.ppf(0.5 + level / 2))
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))

@@ -10,11 +10,14 @@ Learners: ``StepREINFORCE`` ([Wil92]; [RS10] eq. 7-9, with the baselines of [PS0
 ``StepENAC`` ([PS08] episodic natural actor-critic: regress returns on
 ``psi_i = [sum_t gamma^t grad log pi, 1]``).
 
-Caveat: SDE and held noise share one draw across several steps, yet their per-step scores are
-summed as if the steps were independent (as [RS10] prescribes). That sum is not the score of the
-episode's likelihood: on a T-step bandit with i.i.d. isotropic contexts the SDE REINFORCE estimate
-is ``(1 + (T - 1) / O)`` times the true gradient (tests/test_step_based.py), so these explorers need
-smaller REINFORCE learning rates than i.i.d. Gaussian noise.
+Caveat: SDE and held noise share one draw across several steps. Their per-step scores ([RS10]
+eq. 7-9, 24-27), summed as if the steps were independent, are not the score of the episode's
+likelihood: on a T-step bandit with i.i.d. isotropic contexts the per-step SDE REINFORCE estimate
+is ``(1 + (T - 1) / O)`` times the true gradient (tests/test_step_based.py), so they need smaller
+REINFORCE learning rates than i.i.d. Gaussian noise. Both explorers also offer ``score="exact"``,
+the gradient of the log-likelihood of the episode's actions (with SDE unbiased on that bandit:
+tests/test_exact_scores.py). It is SDE's default (``score="per-step"`` gives [RS10] eq. 27);
+held noise keeps the every-step score by default, as PyBrain computes it.
 """
 
 from __future__ import annotations

@@ -1,0 +1,87 @@
+"""Ball catching as a gymnasium environment, ``gymnasium.make("policysearch/BallCatching-v0")``:
+one ``step`` is one 50 Hz control step of ``BallCatching.simulate`` on a batch of one, so its
+numbers are those of the step task's episodes."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import gymnasium
+import numpy as np
+
+from policysearch.tasks.ball_catching import (ACTION_DIM, DISTANCE_CAP, FLOOR_REWARD, HOLD_RADIUS, N_CONTROL,
+                                              OBSERVATION_DIM, SUBSTEPS, BallCatching)
+from policysearch.tasks.mujoco_core import unstable
+
+ENV_ID = "policysearch/BallCatching-v0"
+
+
+class BallCatchingEnv(gymnasium.Env):
+    """Observation ``(15,)`` and action ``(4,)`` as ``BallCatching`` (arm torques in [-1, 1], the
+    grip fraction in [0, 1]; actions outside are clipped as the task clips them). Reward per step:
+    ``-min(||ball - palm||, 3)`` m, or ``-3`` times the steps left when the ball touches the floor,
+    which ends the episode (``terminated``); the episode's rewards sum to ``N_CONTROL`` times the
+    task's return. 100 steps (2 s) end it as ``truncated``. ``reset(seed=s)`` draws the release
+    offset with ``release_offsets(self.np_random, 1)``; ``options={"offset": (x, y)}`` sets it.
+    ``info``: ``"caught"`` (at the end) and ``"state"``, the MuJoCo full-physics state.
+    Keyword options are ``BallCatching``'s.
+    """
+
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(self, render_mode: str | None = None, **options) -> None:
+        super().__init__()
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self.task = BallCatching(**options)
+        low, high = np.array([-1.0, -1.0, -1.0, 0.0]), np.ones(ACTION_DIM)
+        self.action_space = gymnasium.spaces.Box(low, high, dtype=np.float64)
+        self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(OBSERVATION_DIM,), dtype=np.float64)
+        self._state: np.ndarray | None = None
+        self._t, self._done, self._renderer = 0, False, None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if options and options.get("offset") is not None:
+            offset = np.asarray(options["offset"], dtype=float)
+            if offset.shape != (2,) or not np.all(np.isfinite(offset)):
+                raise ValueError(f"options['offset'] must be 2 finite numbers (x, y in m), got {options['offset']!r}")
+        else:
+            offset = self.task.release_offsets(self.np_random, 1)[0]
+        self._state, self._t, self._done = self.task.initial_states(offset[None])[0], 0, False
+        return self.task.observe(self._state[None])[0], {"state": self._state.copy()}
+
+    def step(self, action):
+        if self._state is None or self._done:
+            raise RuntimeError("call reset() before step() (the episode has not started or has ended)")
+        a = np.asarray(action, dtype=float)
+        if a.shape != (ACTION_DIM,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be {ACTION_DIM} finite numbers, got {a!r}")
+        ctrl = np.repeat(self.task.controls(a[None])[:, None], SUBSTEPS, axis=1)
+        after = self.task.sim.rollout(self._state[None], ctrl)
+        blown = bool(unstable(after)[0])
+        if not blown:
+            self._state = after[0, -1]
+        self._t += 1
+        floor = blown or bool(self.task.on_floor(self._state[None])[0])
+        distance = float(self.task.ball_distance(self._state[None])[0])
+        reward = FLOOR_REWARD * (N_CONTROL - self._t + 1) if floor else -min(distance, DISTANCE_CAP)
+        truncated = not floor and self._t >= N_CONTROL
+        self._done = floor or truncated
+        info = {"state": self._state.copy(), "caught": truncated and distance <= HOLD_RADIUS, "unstable": blown}
+        return self.task.observe(self._state[None])[0], float(reward), floor, truncated, info
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self._state is None:
+            return None
+        if self._renderer is None:
+            from policysearch.tasks.mujoco_core import FrameRenderer
+
+            self._renderer = FrameRenderer(self.task.sim.model_path, 640, 480, "side")
+        return self._renderer.frame(self._state)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
