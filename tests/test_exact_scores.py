@@ -3,7 +3,7 @@ Theta_hat drawn once per episode, held noise's eps held over a segment."""
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from test_step_based import (
     SIGMA,
@@ -117,6 +117,10 @@ def test_exact_sde_scores_match_finite_differences_on_any_span(n_inputs, steps, 
     actions = np.stack([explorer.perturb(rng, ctrl(params, obs[:, t]), obs[:, t], t) for t in range(steps)], 1)
     alive = np.arange(steps) < np.array([steps, 2, 1])[:, None]
     ep = _episodes(obs, actions, np.zeros((3, steps)), alive, np.zeros(3))
+    for n in range(3):  # finite differences lose their digits on nearly singular S (the scores do not)
+        singular = np.linalg.svd(obs[n, alive[n]], compute_uv=False)
+        seen = singular[singular > 1e-10 * max(singular.max(), 1e-300)]
+        assume(seen.size == 0 or seen.min() > 1e-2 * seen.max())
 
     def loglik(theta, log_std):
         return _degenerate_loglik(obs, actions, _mean_actions(ctrl, theta, ep), alive, log_std)

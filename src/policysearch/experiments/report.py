@@ -237,14 +237,17 @@ def _final_test_table(run) -> list[str]:
 
     from policysearch.experiments.stats import mean_ci, wilson_interval
 
-    test = run.config.final_test
+    test, target = run.config.final_test, run.config.target_return
     label = test.label or test.method
+    found_head = "" if target is None else f" reached {_fmt(target)} in some iteration (of n) |"
     lines = ["", f"## Final policies: {label}", "",
              f"Each repetition's final mean replayed without exploration by the task's `{test.method}` (score in "
-             f"final_test.csv); a repetition counts as *{label}* when its score is >= {_fmt(test.threshold)}. "
-             "Successes with their Wilson 95% interval; mean score with its 95% Student-t interval.", "",
-             f"| setting | {label} (of n) | 95% interval | mean score ± 95% CI | stated in the paper |",
-             "|---|---|---|---|---|"]
+             f"final_test.csv); a repetition succeeds (*{label}*) when its score is >= {_fmt(test.threshold)}. "
+             "Successes with their Wilson 95% interval; mean score with its 95% Student-t interval"
+             + ("" if target is None else f"; and the repetitions in which some iteration's average return reached "
+                f"the target {_fmt(target)} (a solution found, whether or not the final policy kept it)") + ".", "",
+             f"| setting | {label} (of n) | 95% interval | mean score ± 95% CI |{found_head} stated in the paper |",
+             "|---|---|---|---|---|" + ("---|" if found_head else "")]
     successes = {}
     for key, scores in run.final_test.items():
         have = scores[np.isfinite(scores)]
@@ -252,7 +255,11 @@ def _final_test_table(run) -> list[str]:
         successes[key] = (k, n)
         low, high = wilson_interval(k, n)
         mean, half, _ = mean_ci(have[:, None]) if n else (np.array([np.nan]), np.array([np.nan]), None)
-        lines.append(f"| `{key}` | {k}/{n} | {_fmt(low)}-{_fmt(high)} | {_fmt(mean[0])} ± {_fmt(half[0])} | "
+        found = ""
+        if found_head:  # did the learner ever reach the target, kept or not?
+            reached = np.isfinite(iterations_to_target(run.results[key], target))
+            found = f" {int(reached.sum())}/{reached.size} |"
+        lines.append(f"| `{key}` | {k}/{n} | {_fmt(low)}-{_fmt(high)} | {_fmt(mean[0])} ± {_fmt(half[0])} |{found} "
                      f"{test.stated.get(key, '')} |")
     pairs = {}
     for comp in run.config.comparisons:  # one row per pair of settings (a pair may be compared twice)
@@ -260,7 +267,7 @@ def _final_test_table(run) -> list[str]:
             pairs.setdefault((comp.better, comp.worse), comp)
     pairs = list(pairs.values())
     if pairs:
-        lines += ["", f"Comparisons of the counts (one-sided Fisher exact test that the first setting is {label} "
+        lines += ["", "Comparisons of the counts (one-sided Fisher exact test that the first setting succeeds "
                   "more often):", "", f"| claim | {label}: first / second | p | holds |", "|---|---|---|---|"]
         for comp in pairs:
             (ka, na), (kb, nb) = successes[comp.better], successes[comp.worse]
