@@ -145,6 +145,27 @@ def test_bad_input_is_named(task):
         task.run(lambda obs, t: np.full((len(obs), 4), np.nan), 2, np.random.default_rng(0))
     with pytest.raises(ValueError, match=r"thetas must have shape"):
         task.evaluate(np.zeros((2, 59)), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="non-finite"):
+        task.evaluate(np.full((1, 60), np.nan), np.random.default_rng(0))
+
+
+
+def test_a_controller_output_that_overflows_scores_minus_inf(monkeypatch):
+    task = BallCatching()
+    real = task.controller.__call__
+
+    class Overflowing(type(task.controller)):
+        def __call__(self, params, obs):  # huge weights: inf - inf in row 1, inf in row 2
+            out = real(params, obs)
+            out[1, 3], out[2, 0] = np.nan, np.inf
+            return out
+
+    monkeypatch.setattr(task, "controller", Overflowing(15, 4))
+    thetas = np.tile(catching_weights(), (3, 1))
+    returns = task.evaluate(thetas, np.random.default_rng(0))
+    assert returns[1] == -np.inf and np.all(np.isfinite(returns[[0, 2]]))  # inf saturates (a torque of 1)
+    assert returns[0] > -0.1
+    np.testing.assert_array_equal(task.catches(thetas), [8 / 9, 1, 1])  # rows 1, 2 of 27: theta 0 at releases 1, 2
 
 
 def test_mlp_controller_and_hold_radius():

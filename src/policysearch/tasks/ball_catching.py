@@ -230,20 +230,31 @@ class BallCatching:
             raise ValueError(f"offsets must have shape ({n_episodes}, 2), got {offsets.shape}")
         return self.simulate(policy, offsets)
 
-    def _greedy(self, thetas: np.ndarray) -> Callable:
-        controller = self.controller
+    def _greedy(self, thetas: np.ndarray) -> tuple[Callable, np.ndarray]:
+        """The deterministic controller of each row as a policy, and the rows ``(N,)`` whose output
+        overflowed to NaN (huge weights: ``inf - inf``), which it flags instead of acting on."""
+        controller, overflowed = self.controller, np.zeros(len(thetas), dtype=bool)
 
         def policy(obs, t):
             with np.errstate(over="ignore", invalid="ignore"):
-                return np.nan_to_num(controller(thetas, obs), nan=0.0, posinf=1e6, neginf=-1e6)  # saturate
+                out = controller(thetas, obs)
+            overflowed[np.isnan(out).any(axis=1)] = True
+            return np.nan_to_num(out, nan=0.0, posinf=1e6, neginf=-1e6)  # +-inf saturate like any big output
 
-        return policy
+        return policy, overflowed
+
+    def _greedy_returns(self, thetas: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """Returns ``(N,)`` of the deterministic controllers; -inf for a row whose output overflowed."""
+        policy, overflowed = self._greedy(thetas)
+        returns = self.simulate(policy, offsets, record=False)
+        return np.where(overflowed, -np.inf, returns)
 
     def evaluate(self, thetas: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Episodic task: returns ``(N,)`` of one deterministic episode per row of ``thetas (N, dim)``,
-        released at offsets drawn with ``release_offsets(rng, N)``."""
+        released at offsets drawn with ``release_offsets(rng, N)``. Finite, or -inf for a row whose
+        controller output overflows to NaN (as the cart-pole's); never NaN."""
         thetas = as_batch("thetas", thetas, (self.dim,), allow_single=False)
-        return self.simulate(self._greedy(thetas), self.release_offsets(rng, len(thetas)), record=False)
+        return self._greedy_returns(thetas, self.release_offsets(rng, len(thetas)))
 
     def evaluate_seeded(self, thetas: np.ndarray, seeds) -> np.ndarray:
         """Returns ``(N,)``; row ``i`` is released at ``release_offsets(default_rng(seeds[i]), 1)``."""
@@ -251,7 +262,7 @@ class BallCatching:
         seeds = check_seeds(seeds, len(thetas))
         offsets = np.concatenate([self.release_offsets(np.random.default_rng(int(s)), 1) for s in seeds]) \
             if len(seeds) else np.zeros((0, 2))
-        return self.simulate(self._greedy(thetas), offsets, record=False)
+        return self._greedy_returns(thetas, offsets)
 
     def catches(self, thetas) -> np.ndarray:
         """Fraction ``(N,)`` of the nine ``CATCH_TEST_RELEASES`` that the deterministic controller
@@ -259,14 +270,15 @@ class BallCatching:
         thetas = as_batch("thetas", thetas, (self.dim,))
         k = len(CATCH_TEST_RELEASES)
         rows = np.repeat(thetas, k, axis=0)
-        episodes = self.simulate(self._greedy(rows), np.tile(CATCH_TEST_RELEASES, (len(thetas), 1)))
-        return episodes.info["caught"].reshape(len(thetas), k).mean(axis=1)
+        policy, overflowed = self._greedy(rows)
+        episodes = self.simulate(policy, np.tile(CATCH_TEST_RELEASES, (len(thetas), 1)))
+        return np.where(overflowed, False, episodes.info["caught"]).reshape(len(thetas), k).mean(axis=1)
 
     # ---- pictures ----------------------------------------------------------------------------
     def episode_states(self, theta, offset=(0.0, 0.0)) -> np.ndarray:
         """States ``(101, nstate)`` of one deterministic episode of ``theta (dim,)``."""
         theta = as_batch("theta", theta, (self.dim,))
-        return self.simulate(self._greedy(theta), np.asarray([offset], dtype=float)).info["states"][0]
+        return self.simulate(self._greedy(theta)[0], np.asarray([offset], dtype=float)).info["states"][0]
 
     def frames(self, theta, *, width: int = 640, height: int = 480, fps: float = 30):
         """Video frames (uint8 ``(height, width, 3)``) of the central release, in real time."""
