@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from policysearch.experiments import ExperimentConfig, Setting, load_preset, run
-from policysearch.experiments.config import FinalTest, quick_version
+from policysearch.experiments.config import Figure, FinalTest, quick_version
 from policysearch.experiments.registry import make_optimizer
 from policysearch.experiments.stats import wilson_interval
 from policysearch.tasks.ball_catching import BallCatching
@@ -56,6 +56,21 @@ def test_the_summary_counts_final_policies_that_catch(tmp_path):
         scores = np.array([float(r["score"]) for r in rows if r["setting"] == key])
         np.testing.assert_array_equal(scores, expected)
         assert f"| `{key}` | {int(np.sum(expected >= 1 / 9))}/3 |" in summary
+    # negative returns: a log cost axis unless the figure asks for the returns as they are (the paper's plots)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from policysearch.experiments.figures import draw_curves
+
+    for yscale, axis, label in (("auto", "log", "cost = -average return (log scale)"), ("linear", "linear", "average return")):
+        fig, ax = plt.subplots()
+        draw_curves(ax, result, Figure("f", "f", ("sde", "gauss"), yscale=yscale))
+        assert (ax.get_yscale(), ax.get_ylabel()) == (axis, label)
+        plt.close(fig)
+    with pytest.raises(ValueError, match="yscale must be one of"):
+        Figure("f", "f", ("sde",), yscale="symlog")
 
 
 def test_final_test_config_is_checked():

@@ -72,9 +72,11 @@ class Figure:
     band: str = "ci95"  # or "std-minmax": mean, +-1 std band, best and worst repetition ([RS10] figures)
     kind: str = "curves"  # or "trace": task.trace() of each setting's best final policy (e.g. ball height over time)
     ylabel: str = ""  # default: "average return" (a run may record another measure, e.g. hits)
+    yscale: str = "auto"  # "auto": cost -return on a log axis when every return is negative; "linear": returns as they are
 
     def __post_init__(self) -> None:
         check_choice(f"figure {self.name!r} x", self.x, ("iteration", "episodes"))
+        check_choice(f"figure {self.name!r} yscale", self.yscale, ("auto", "linear"))
         check_choice(f"figure {self.name!r} band", self.band, ("ci95", "std-minmax"))
         check_choice(f"figure {self.name!r} kind", self.kind, ("curves", "trace"))
 
@@ -190,7 +192,7 @@ class ExperimentConfig:
             settings.append(Setting(**merged))
         figures = tuple(
             Figure(f["name"], f.get("title", f["name"]), tuple(f["settings"]), f.get("x", "iteration"), f.get("band", "ci95"),
-                   f.get("kind", "curves"), f.get("ylabel", ""))
+                   f.get("kind", "curves"), f.get("ylabel", ""), f.get("yscale", "auto"))
             for f in data.pop("figures", [])
         )
         comparisons = tuple(Comparison(**c) for c in data.pop("comparisons", []))

@@ -175,12 +175,14 @@ def draw_curves(ax, run, figure: Figure, legend_size: float = 8) -> None:
     """Each setting's learning curve (see ``_curve``) with its band, legend below the axes.
 
     Returns on these tasks are negative and span orders of magnitude, so the y axis shows
-    the cost ``-return`` on a log scale when every plotted value is negative.
+    the cost ``-return`` on a log scale when every plotted value is negative (unless the figure
+    asks for ``yscale = "linear"``).
     """
     results = [run.results[key] for key in figure.settings]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        log = all(np.nanmax(r.mean_return) < 0 for r in results if np.isfinite(r.mean_return).any())
+        log = figure.yscale == "auto" and all(np.nanmax(r.mean_return) < 0 for r in results
+                                              if np.isfinite(r.mean_return).any())
     curves = [_curve(res, figure.band) for res in results]
     if log:
         curves = [_to_cost(c) for c in curves]
