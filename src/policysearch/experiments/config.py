@@ -34,6 +34,10 @@ class Setting:
     repetitions: int = 10  # [HW] c
     seed: int = 0
     episodes: int | None = None  # rollout budget: a repetition ends at `iterations` or at this many rollouts
+    # stop rule: a repetition also ends at the first iteration whose best sample has cost -return
+    # below this, checked before the update (the function table's target); a divergence then counts
+    # as never reaching it (recorded and ended, whatever on_divergence says)
+    stop_below: float | None = None
 
     def __post_init__(self) -> None:
         if not self.key or not all(ch.isalnum() or ch in "-_." for ch in self.key):
@@ -48,6 +52,9 @@ class Setting:
             raise ValueError(f"setting {self.key!r}: episodes must be an integer >= 1, got {self.episodes!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"setting {self.key!r}: seed must be an integer >= 0, got {self.seed!r}")
+        if self.stop_below is not None and (isinstance(self.stop_below, bool) or not isinstance(self.stop_below, (int, float))
+                                            or math.isnan(self.stop_below)):
+            raise ValueError(f"setting {self.key!r}: stop_below must be a number, got {self.stop_below!r}")
 
     @property
     def display_label(self) -> str:

@@ -1,4 +1,9 @@
-"""Evaluations to reach a target on the standard test functions: median and range over seeds."""
+"""Evaluations to reach a target on the standard test functions: median and range over seeds.
+
+Each (algorithm, function, dim) cell is a setting (``table_settings``) with a stop rule: its jobs,
+one per seed, run in the runner's loop beside every other job and end at the first iteration
+whose best sample has ``f < target``, or when the budget is used. ``evaluations_to_target`` is
+the same search as one plain loop, for one seed."""
 
 from __future__ import annotations
 
@@ -8,8 +13,6 @@ import numpy as np
 
 from policysearch.errors import NonFiniteError
 from policysearch.experiments.registry import FUNCTION_NAMES, TASKS, make_optimizer
-from policysearch.experiments.seeding import search_rng
-
 
 
 @dataclass(frozen=True)
@@ -65,17 +68,51 @@ def table_cells(table: FunctionTable) -> list[tuple[str, str, int]]:
     ]
 
 
-def run_cell(table: FunctionTable, cell: tuple[str, str, int]) -> np.ndarray:
-    """Evaluations to target ``(seeds,)`` of one cell; seed ``i`` searches with repetition ``i``'s generator."""
-    label, function, dim = cell
-    spec = table.algorithms[label]
-    return np.array(
-        [
-            evaluations_to_target(spec["optimizer"], spec.get("options", {}), function, dim, table.target,
-                                  table.budget_per_dim * dim, search_rng(table.seed, i))
-            for i in range(table.seeds)
-        ]
-    )
+TABLE_KEY_PREFIX = "function-table."  # the keys of ``table_settings`` (cell n: "function-table.n"), in the journal
+
+
+def table_settings(table: FunctionTable) -> tuple:
+    """One ``Setting`` per cell, in table order: repetition ``i`` is seed ``i`` (``search_rng(table.seed,
+    i)``, as ``evaluations_to_target`` is given), from the function's default start, with the budget
+    as rollout budget and the target as stop rule. Its jobs run in the runner's loop like every
+    other job; their rows stay out of metrics.csv and ``job_evaluations`` is their result."""
+    from policysearch.experiments.config import Setting  # config imports this module
+
+    settings = []
+    for n, (label, function, dim) in enumerate(table_cells(table)):
+        spec, budget = table.algorithms[label], table.budget_per_dim * dim
+        x0, sigma0 = TASKS[function].default_start
+        settings.append(Setting(
+            key=f"{TABLE_KEY_PREFIX}{n}", label=f"{label}, {function}, d = {dim}", task=function,
+            task_options={"dim": dim}, optimizer=spec["optimizer"], optimizer_options=dict(spec.get("options", {})),
+            initial_mean=x0, initial_std=sigma0, repetitions=table.seeds, seed=table.seed, episodes=budget,
+            iterations=budget,  # never the limit: every iteration uses at least one evaluation
+            stop_below=table.target))
+    return tuple(settings)
+
+
+def job_evaluations(job) -> float:
+    """A table job's result: the evaluations it had used when its best sample went below the
+    target (counted in whole iterations), inf if the budget ran out or the search diverged first."""
+    return float(job.episodes) if job.reached_at >= 0 else np.inf
+
+
+def table_evaluations(table: FunctionTable, jobs, first: int) -> dict:
+    """``{cell: evaluations (seeds,)}`` of the jobs of ``table_settings`` (setting indices from ``first``)."""
+    cells = table_cells(table)
+    found = {cell: np.full(table.seeds, np.inf) for cell in cells}
+    for job in jobs:
+        if job.setting_index >= first:
+            found[cells[job.setting_index - first]][job.repetition] = job_evaluations(job)
+    return found
+
+
+def legacy_cells(table: FunctionTable, state: dict) -> dict:
+    """``{(cell index, seed): evaluations}`` of the cells an older run directory's checkpoint holds
+    (``"cells": {"label|function|dim": [evaluations per seed]}``, run after every other job)."""
+    index = {"|".join(map(str, cell)): n for n, cell in enumerate(table_cells(table))}
+    return {(index[key], seed): float(value) for key, values in state.get("cells", {}).items()
+            for seed, value in enumerate(values)}
 
 
 def cell_row(table: FunctionTable, cell: tuple[str, str, int], evaluations) -> dict:

@@ -7,6 +7,11 @@ cart-pole run cost about one batch of 80), each sample's simulation seed coming 
 repetition, iteration, sample index). Step-based jobs (the ``StepLearner`` protocol:
 ``ask(rng) -> policy``, ``tell(episodes)``) run their episodes on the task in whichever process
 advances them. Which protocol a job follows is its optimizer's ``family`` in the registry.
+
+A job ends at its setting's ``iterations``, at its rollout budget ``episodes``, or, with a stop
+rule ``stop_below``, at the first iteration whose best sample has ``-return < stop_below``
+(checked before ``tell``: that iteration's samples count, its update is not made). The
+function table's cells are such settings (``run_settings``): one kind of work for the runner.
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from policysearch.errors import NonFiniteError
-from policysearch.experiments.config import Setting
+from policysearch.experiments.config import ExperimentConfig, Setting
+from policysearch.experiments.function_table import table_settings
 from policysearch.experiments.registry import family, make_task, optimizer_for
 from policysearch.experiments.seeding import sample_seeds, search_rng
 from policysearch.tasks.base import evaluate_seeded, learning_and_reported
@@ -31,6 +37,16 @@ _TASK_CACHE: dict[tuple, object] = {}
 def task_key(setting: Setting) -> tuple[str, str]:
     """Settings with equal keys share one task object (and so one evaluation batch)."""
     return setting.task, json.dumps(setting.task_options, sort_keys=True)
+
+
+def run_settings(config: ExperimentConfig) -> tuple[Setting, ...]:
+    """Every setting a run has jobs for: the config's (rows in metrics.csv, in this order first),
+    then the function table's (``function_table.table_settings``: no rows, a result per job)."""
+    table = table_settings(config.function_table) if config.function_table is not None else ()
+    clash = {s.key for s in table} & {s.key for s in config.settings}
+    if clash:
+        raise ValueError(f"setting keys {sorted(clash)} are the function table's; rename those settings")
+    return tuple(config.settings) + table
 
 
 def task_for(setting: Setting):
@@ -54,6 +70,7 @@ class Job:
     episodes: int = 0  # rollouts used
     diverged_at: int = -1
     done: bool = False
+    reached_at: int = -1  # iteration whose best sample met the setting's stop_below, -1 if none
     seconds_per_iteration: float | None = None  # measured, to size job segments
 
     @property
@@ -71,7 +88,7 @@ def new_job(settings, index: int, rep: int) -> Job:
 
 def mark_done(job: Job, setting: Setting) -> None:
     budget = setting.episodes if setting.episodes is not None else np.inf
-    if job.iteration >= setting.iterations or job.episodes >= budget:
+    if job.reached_at >= 0 or job.iteration >= setting.iterations or job.episodes >= budget:
         job.done = True
 
 
@@ -83,16 +100,17 @@ def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seed
     iteration, episodes, mean, max, mean std)`` in the order they were produced.
     """
     rows = []
+    tasks = {j.setting_index: task_for(settings[j.setting_index]) for j in jobs}
+    stepping = {i: family(settings[i].optimizer) == "step-based" for i in tasks}
     for _ in range(n_iterations):
         active = [j for j in jobs if not j.done]
         if not active:
             break
         batches: dict[int, list] = {}
         for job in active:
-            s = settings[job.setting_index]
-            task = task_for(s)
-            if job.step_based:  # explores inside the episodes it runs
-                _finish_iteration(job, s, lambda: _step_iteration(job, task), rows, on_divergence)
+            s, task = settings[job.setting_index], tasks[job.setting_index]
+            if stepping[job.setting_index]:  # explores inside the episodes it runs
+                _finish_iteration(job, s, lambda: _step_iteration(job, s, task), rows, on_divergence)
                 continue
             thetas = job.optimizer.ask(job.rng)
             seeds = sample_seeds(s.seed, job.repetition, job.iteration, thetas.shape[0])
@@ -103,23 +121,34 @@ def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seed
             for job, thetas, _ in items:
                 mine = returns[start : start + thetas.shape[0]]
                 start += thetas.shape[0]
+                s = settings[job.setting_index]
 
-                def tell(job=job, thetas=thetas, mine=mine):
+                def tell(job=job, s=s, thetas=thetas, mine=mine):
                     learning, reported = learning_and_reported(mine)
-                    job.optimizer.tell(thetas, learning)
+                    if not _reached(job, s, reported):
+                        job.optimizer.tell(thetas, learning)
                     return reported
 
-                _finish_iteration(job, settings[job.setting_index], tell, rows, on_divergence)
+                _finish_iteration(job, s, tell, rows, on_divergence)
     return rows
 
 
-def _step_iteration(job: Job, task) -> np.ndarray:
+def _reached(job: Job, setting: Setting, reported: np.ndarray) -> bool:
+    """The stop rule, checked before ``tell``: does this iteration's best sample have ``-return < stop_below``?"""
+    if setting.stop_below is not None and -np.max(reported) < setting.stop_below:
+        job.reached_at = job.iteration
+    return job.reached_at >= 0
+
+
+def _step_iteration(job: Job, setting: Setting, task) -> np.ndarray:
     """One StepLearner iteration: ask a policy, run its episodes, tell them; what the run records
     of them ``(N,)``: their returns, or the task's ``info["reported"]`` measure where it gives one."""
     policy = job.optimizer.ask(job.rng)
     episodes = task.run(policy, policy.n_episodes, job.rng)
-    job.optimizer.tell(episodes)
-    return np.asarray(episodes.info.get("reported", episodes.returns), dtype=float)
+    reported = np.asarray(episodes.info.get("reported", episodes.returns), dtype=float)
+    if not _reached(job, setting, reported):
+        job.optimizer.tell(episodes)
+    return reported
 
 
 def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_divergence: str) -> None:
@@ -127,7 +156,7 @@ def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_diverge
     try:
         returns = update()
     except NonFiniteError as exc:
-        if on_divergence == "error":
+        if on_divergence == "error" and setting.stop_below is None:  # with a stop rule: never reached
             raise NonFiniteError(f"setting {setting.key!r}, repetition {job.repetition}, iteration {it}: {exc.problem}",
                                  "run with on_divergence = 'stop' to record diverged repetitions and go on") from None
         job.diverged_at, job.done = it, True
@@ -135,8 +164,8 @@ def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_diverge
     job.episodes += int(returns.shape[0])
     job.iteration += 1
     with np.errstate(over="ignore", invalid="ignore"):
-        rows.append((job.setting_index, job.repetition, it, job.episodes, float(np.mean(returns)),
-                     float(np.max(returns)), float(np.mean(job.optimizer.std))))
+        rows.append((job.setting_index, job.repetition, it, job.episodes, float(returns.mean()),
+                     float(returns.max()), float(np.asarray(job.optimizer.std).mean())))
     mark_done(job, setting)
 
 
@@ -152,9 +181,10 @@ def run_segment(work):
 
 
 def expected_iterations(job: Job, setting: Setting) -> int:
-    """Iterations the job will run: its setting's, or fewer when a rollout budget ends it first."""
-    if job.done:
-        return job.iteration if job.diverged_at < 0 else setting.iterations  # a divergence counts as the rest
+    """Iterations the job will run: its setting's, or fewer when a rollout budget ends it first
+    (estimated from the rollouts per iteration so far); a divergence counts as the rest."""
+    if job.done and job.diverged_at < 0:
+        return job.iteration
     if setting.episodes is None or job.iteration == 0:
         return setting.iterations
     per_iteration = job.episodes / job.iteration
@@ -163,8 +193,13 @@ def expected_iterations(job: Job, setting: Setting) -> int:
 
 def progress(jobs, settings) -> tuple[int, int]:
     """(iterations done, iterations expected) over all jobs, for the one progress bar."""
-    done = sum(settings[j.setting_index].iterations if j.diverged_at >= 0 else j.iteration for j in jobs)
-    return done, sum(expected_iterations(j, settings[j.setting_index]) for j in jobs)
+    expected = [expected_iterations(j, settings[j.setting_index]) for j in jobs]
+    return sum(e if j.diverged_at >= 0 else j.iteration for j, e in zip(jobs, expected)), sum(expected)
+
+
+def segment_iterations(seconds_per_iteration: float, segment_seconds: float) -> int:
+    """Iterations that take about ``segment_seconds`` at the measured cost: 1 to 100,000."""
+    return int(np.clip(segment_seconds / max(seconds_per_iteration, 1e-9), 1, 100_000))
 
 
 def jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds) -> list:
@@ -185,10 +220,7 @@ def jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds) 
     work = []
     for group in groups:
         costs = [j.seconds_per_iteration for j in group]
-        if any(c is None for c in costs):
-            n = 1
-        else:
-            n = int(np.clip(segment_seconds / max(sum(costs), 1e-9), 1, 100_000))
+        n = 1 if any(c is None for c in costs) else segment_iterations(sum(costs), segment_seconds)
         work.append((group, settings, n, on_divergence))
     rows = []
     by_key = {(j.setting_index, j.repetition): k for k, j in enumerate(jobs)}

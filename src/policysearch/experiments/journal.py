@@ -2,6 +2,10 @@
 ``checkpoints/state.json`` (every job's optimizer and RNG state, and the metrics.csv length it
 covers) rewritten atomically; read back for ``resume`` and ``load_run``.
 
+Every job is journaled the same way, the function table's included (``jobs.run_settings``: the
+settings after the config's); only the config's settings have rows in metrics.csv. A table job's
+result (``function_table.job_evaluations``) is its state: rollouts used and ``reached_at``.
+
 A kill at any point leaves either the previous state (whose ``metrics_bytes`` cuts off any row
 written after it) or the new one; ``state.json`` is never half-written (``atomic_write``).
 
@@ -23,7 +27,8 @@ import numpy as np
 
 from policysearch.errors import PolicySearchError
 from policysearch.experiments.config import ExperimentConfig
-from policysearch.experiments.jobs import Job, new_job, task_for
+from policysearch.experiments.function_table import legacy_cells
+from policysearch.experiments.jobs import Job, new_job, run_settings, task_for
 from policysearch.experiments.registry import restore_optimizer
 from policysearch.experiments.rundir import atomic_write
 
@@ -65,15 +70,16 @@ class _ArrayStore:
 
 def job_state(job: Job, settings) -> dict:
     return {"setting": settings[job.setting_index].key, "repetition": job.repetition, "iteration": job.iteration,
-            "episodes": job.episodes, "diverged_at": job.diverged_at, "done": job.done,
+            "episodes": job.episodes, "diverged_at": job.diverged_at, "reached_at": job.reached_at, "done": job.done,
             "optimizer": job.optimizer.state_dict(), "rng": job.rng.bit_generator.state}
 
 
 class Journal:
-    """metrics.csv appended per round, then ``checkpoints/state.json`` naming the bytes it covers."""
+    """metrics.csv appended per round (rows of the first ``recorded`` settings: the config's), then
+    ``checkpoints/state.json`` naming the bytes it covers."""
 
-    def __init__(self, run_dir: Path, settings, cells: dict) -> None:
-        self.run_dir, self.settings, self.cells = run_dir, settings, cells
+    def __init__(self, run_dir: Path, settings, recorded: int) -> None:
+        self.run_dir, self.settings, self.recorded = run_dir, settings, recorded
         self.metrics = open(run_dir / "metrics.csv", "a", newline="")
         self.writer = csv.writer(self.metrics)
         self._fragments: dict[tuple[int, int], tuple[tuple, str, set]] = {}
@@ -81,7 +87,8 @@ class Journal:
 
     def commit(self, jobs: list[Job], rows: list, finished: bool = False) -> None:
         for index, rep, it, *values in rows:
-            self.writer.writerow((self.settings[index].key, rep, it, *values))
+            if index < self.recorded:
+                self.writer.writerow((self.settings[index].key, rep, it, *values))
         self.metrics.flush()
         os.fsync(self.metrics.fileno())
         parts = []
@@ -93,8 +100,7 @@ class Journal:
                 cached = (mark, json.dumps(job_state(job, self.settings), default=store), store.referenced)
                 self._fragments[key] = cached
             parts.append(cached[1])
-        head = json.dumps({"version": STATE_VERSION, "metrics_bytes": self.metrics.tell(), "finished": finished,
-                           "cells": {"|".join(map(str, k)): v for k, v in self.cells.items()}}, default=_jsonable)
+        head = json.dumps({"version": STATE_VERSION, "metrics_bytes": self.metrics.tell(), "finished": finished})
         atomic_write(self.run_dir / "checkpoints" / STATE_FILE, (head[:-1] + ', "jobs": [' + ",\n".join(parts) + "]}").encode())
         if self.array_dir.is_dir():  # only now may arrays the previous state named go
             live = set().union(*(self._fragments[(j.setting_index, j.repetition)][2] for j in jobs))
@@ -128,32 +134,49 @@ def read_state(run_dir: Path) -> dict | None:
 
 
 def restore_jobs(state: dict, config: ExperimentConfig, path: Path) -> list[Job]:
-    index = {s.key: i for i, s in enumerate(config.settings)}
+    """Every job of the run, as the checkpoint left it. A function-table job the checkpoint lacks
+    starts at iteration 0, or, in a checkpoint of older code (which ran the table's
+    cells after every other job and stored their results as ``"cells"``), is done with its result."""
+    settings = run_settings(config)
+    index = {s.key: i for i, s in enumerate(settings)}
     jobs = []
     try:
         for entry in state["jobs"]:
             i = index[entry["setting"]]
-            s = config.settings[i]
+            s = settings[i]
             rng = np.random.default_rng()
             rng.bit_generator.state = entry["rng"]
             opt = restore_optimizer(s.optimizer, entry["optimizer"], task_for(s))
             jobs.append(Job(i, int(entry["repetition"]), s.optimizer, opt, rng, int(entry["iteration"]),
-                            int(entry["episodes"]), int(entry["diverged_at"]), bool(entry["done"])))
+                            int(entry["episodes"]), int(entry["diverged_at"]), bool(entry["done"]),
+                            int(entry.get("reached_at", -1))))
+        first, have = len(config.settings), {(j.setting_index, j.repetition) for j in jobs}
+        stored = legacy_cells(config.function_table, state) if config.function_table is not None else {}
+        for i in range(first, len(settings)):
+            for rep in range(settings[i].repetitions):
+                if (i, rep) not in have:
+                    jobs.append(_stored_result(new_job(settings, i, rep), stored.get((i - first, rep))))
     except (KeyError, TypeError, ValueError) as exc:
         raise PolicySearchError(f"checkpoint {path} does not match config.toml ({type(exc).__name__}: {exc}); "
                                 "resume needs the run directory exactly as the run left it") from None
     return jobs
 
 
+def _stored_result(job: Job, evaluations: float | None) -> Job:
+    """``job`` done with an old checkpoint's result (None: none stored, the job runs); the
+    iteration it ended at was not stored and stays 0."""
+    if evaluations is not None:
+        job.done = True
+        if np.isfinite(evaluations):
+            job.episodes, job.reached_at = int(evaluations), 0
+    return job
+
+
 def fresh_start(run_dir: Path, config: ExperimentConfig) -> list[Job]:
     """A header-only metrics.csv and every job at iteration 0."""
     atomic_write(run_dir / "metrics.csv", (",".join(METRIC_COLUMNS) + "\r\n").encode())
-    return [new_job(config.settings, i, r) for i, s in enumerate(config.settings) for r in range(s.repetitions)]
-
-
-def cell_key(text: str):
-    label, function, dim = text.rsplit("|", 2)
-    return label, function, int(dim)
+    settings = run_settings(config)
+    return [new_job(settings, i, r) for i, s in enumerate(settings) for r in range(s.repetitions)]
 
 
 def sort_metrics(run_dir: Path, settings) -> None:

@@ -124,11 +124,14 @@ def final_or_worst(res) -> np.ndarray:
 
 
 def finished_repetitions(res) -> np.ndarray:
-    """Per repetition: did it reach its setting's iterations or rollout budget (or diverge)?"""
+    """Per repetition: did it reach its setting's iterations, rollout budget or ``stop_below``
+    target (its last iteration's best sample below it), or diverge?"""
     s, counts = res.setting, iterations_recorded(res)
     done = counts >= s.iterations
     if s.episodes is not None:
         done |= last_value(res.episodes, counts) >= s.episodes
+    if s.stop_below is not None:
+        done |= -last_value(res.max_return, counts) < s.stop_below
     return done | (res.diverged_at >= 0)
 
 

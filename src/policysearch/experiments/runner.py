@@ -8,32 +8,35 @@ Run directory (design.md)::
       metrics.csv          one row per (setting, repetition, iteration); appended as produced,
                            sorted by (setting, repetition, iteration) when the run completes
       checkpoints/state.json   every job's optimizer + RNG state (``journal.py``)
+      function_table.md    evaluations to target on test functions, when the config has a function_table
       figures/             PNG and PDF
       summary.md           the table a person reads first
 
 The parts: ``jobs.py`` (jobs, lock-step rounds, scheduling on remote backends), ``journal.py``
 (checkpoints: write, read, resume), ``results.py`` (results read back from disk), and this module,
-which joins them. With a remote backend, either whole groups of jobs advance several iterations in
-a worker (``parallel="jobs"``, many jobs) or the main process advances all jobs and the backend
-splits their evaluation batches into chunks (``"evaluations"``, fewer jobs than workers);
-``"auto"`` picks by that rule. The numbers do not depend on the backend, the number of workers,
-or on being killed and resumed.
+which joins them. The function table's cells are settings with a stop rule (``jobs.run_settings``),
+run as jobs by the same loop; their results, not their rows, are kept. A round is about
+``segment_seconds`` of work, or ten times its checkpoint's cost where that is more (at least one
+iteration of every unfinished job). With a remote backend, either whole groups of jobs advance
+several iterations in a worker (``parallel="jobs"``, many jobs) or the main process advances all
+jobs and the backend splits their evaluation batches into chunks (``"evaluations"``, fewer jobs
+than workers); ``"auto"`` picks by that rule. The numbers do not depend on the backend, the
+number of workers, or on being killed and resumed.
 """
 
 from __future__ import annotations
 
 import contextlib
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-
-import numpy as np
 
 from policysearch.errors import NonFiniteError, PolicySearchError
 from policysearch.experiments.backends import EvaluationError, LocalBackend, make_backend
 from policysearch.experiments.config import ExperimentConfig
-from policysearch.experiments.function_table import cell_row, function_table_markdown, run_cell, table_cells
-from policysearch.experiments.jobs import advance, jobs_round, progress, task_for
-from policysearch.experiments.journal import STATE_FILE, Journal, cell_key, fresh_start, read_state, restore_jobs, sort_metrics
+from policysearch.experiments.function_table import cell_row, function_table_markdown, table_cells, table_evaluations
+from policysearch.experiments.jobs import advance, jobs_round, progress, run_settings, segment_iterations, task_for
+from policysearch.experiments.journal import STATE_FILE, Journal, fresh_start, read_state, restore_jobs, sort_metrics
 from policysearch.experiments.registry import optimizer_for, optimizer_options_used, task_options_used
 from policysearch.experiments.results import RunResult, SettingResult, load_run, read_config, result_from_disk
 from policysearch.experiments.rundir import atomic_write, config_toml, counting_task_warnings, locked_run_dir, make_run_dir
@@ -50,23 +53,21 @@ class RunInterrupted(KeyboardInterrupt):
         self.run_dir = run_dir
 
 
-def _run_cell(work):
-    table, cell = work
-    return run_cell(table, cell)
-
-
 def check_settings(config: ExperimentConfig) -> ExperimentConfig:
     """Build every setting's task (kept for the run) and optimizer once, so bad options fail
-    before any output; returns the config with every option the run uses written out."""
+    before any output (the function table's too); returns the config with every option the run
+    uses written out."""
     settings = []
-    for setting in config.settings:
+    for n, setting in enumerate(run_settings(config)):
         try:
             task = task_for(setting)
             optimizer_for(setting, task)
-            settings.append(replace(setting, task_options=task_options_used(setting.task, setting.task_options, task),
-                                    optimizer_options=optimizer_options_used(setting.optimizer, setting.optimizer_options)))
+            if n < len(config.settings):
+                settings.append(replace(setting, task_options=task_options_used(setting.task, setting.task_options, task),
+                                        optimizer_options=optimizer_options_used(setting.optimizer, setting.optimizer_options)))
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"setting {setting.key!r}: {exc}") from None
+            what = f"setting {setting.key!r}" if n < len(config.settings) else f"function_table {setting.display_label!r}"
+            raise ValueError(f"{what}: {exc}") from None
     return replace(config, settings=tuple(settings))
 
 
@@ -105,7 +106,7 @@ def run(config: ExperimentConfig, output: str | Path = "runs", show_progress: bo
         with _writing(run_dir):
             atomic_write(run_dir / "config.toml", config_toml(config))
             work = _Work(run_dir, config, backend, parallel, segment_seconds, show_progress)
-            return _execute(work, fresh_start(run_dir, config), {})
+            return _execute(work, fresh_start(run_dir, config))
     finally:
         if owned:
             backend.close()
@@ -128,10 +129,9 @@ def resume(run_dir: str | Path, show_progress: bool | None = None, *, backend="l
         state = read_state(run_dir)  # before touching anything: a corrupted checkpoint changes nothing
         path = run_dir / "checkpoints" / STATE_FILE
         if state is None:
-            jobs, cells, keep = None, {}, 0
+            jobs, keep = None, 0
         else:
             jobs = restore_jobs(state, config, path)
-            cells = {tuple(cell_key(k)): v for k, v in state.get("cells", {}).items()}
             keep = int(state["metrics_bytes"])
             if (run_dir / "metrics.csv").stat().st_size < keep:
                 raise PolicySearchError(f"metrics.csv in {run_dir} is shorter than checkpoint {path} records; "
@@ -145,7 +145,7 @@ def resume(run_dir: str | Path, show_progress: bool | None = None, *, backend="l
             else:
                 with open(run_dir / "metrics.csv", "r+b") as fh:
                     fh.truncate(keep)
-            return _execute(_Work(run_dir, config, backend, parallel, segment_seconds, show_progress), jobs, cells)
+            return _execute(_Work(run_dir, config, backend, parallel, segment_seconds, show_progress), jobs)
         finally:
             if owned:
                 backend.close()
@@ -167,13 +167,13 @@ class _Work:
         return not isinstance(self.backend, LocalBackend)
 
 
-def _execute(work: _Work, jobs, cells: dict) -> RunResult:
+def _execute(work: _Work, jobs) -> RunResult:
     run_dir, config = work.run_dir, work.config
     settings, table = config.settings, config.function_table
-    journal = Journal(run_dir, settings, cells)
+    journal = Journal(run_dir, run_settings(config), len(settings))
     try:
         with counting_task_warnings(run_dir):
-            _loop(work, jobs, cells, journal)
+            _loop(work, jobs, journal)
     except (EvaluationError, NonFiniteError) as exc:
         journal.close()
         saved = f"the iterations finished before it are saved in {run_dir}{_report_partial(run_dir, config)}"
@@ -185,7 +185,8 @@ def _execute(work: _Work, jobs, cells: dict) -> RunResult:
     sort_metrics(run_dir, settings)
     result = result_from_disk(run_dir, config, jobs)
     if table is not None:
-        rows = [cell_row(table, c, cells[c]) for c in table_cells(table)]
+        found = table_evaluations(table, jobs, len(settings))
+        rows = [cell_row(table, c, found[c]) for c in table_cells(table)]
         result.function_table = function_table_markdown(table, rows)
         atomic_write(run_dir / "function_table.md", result.function_table.encode())
     _write_report(result, work.show_progress)
@@ -218,42 +219,35 @@ def _write_report(result: RunResult, show_progress: bool | None) -> None:
         write_report(result, progress=progress)
 
 
-def _loop(work: _Work, jobs, cells: dict, journal: Journal) -> None:
-    """Rounds until every job and table cell is done, committing each round to the journal."""
-    config, backend = work.config, work.backend
-    settings, table = config.settings, config.function_table
-    todo = [c for c in table_cells(table) if c not in cells] if table is not None else []
+def _loop(work: _Work, jobs, journal: Journal) -> None:
+    """Rounds until every job (the function table's included) is done, committing each round to the journal."""
+    config, backend, settings = work.config, work.backend, journal.settings
     disable = not work.show_progress if work.show_progress is not None else None  # None: a bar only on a TTY
-    n_cells = len(table_cells(table)) if table is not None else 0
 
-    def show(bar) -> None:  # rollout budgets make the total known only once batch sizes are
-        done, expected = progress(jobs, settings)
-        bar.total, bar.n = expected + n_cells, done + len(cells)
+    def show(bar) -> None:  # rollout budgets and stop rules make the total known only as jobs go
+        bar.n, bar.total = progress(jobs, settings)
         bar.refresh()
 
     from tqdm import tqdm
 
-    unit = "iterations" + (" and test-function runs" if n_cells else "")
-    with tqdm(total=progress(jobs, settings)[1] + n_cells, desc=config.name, disable=disable,
-              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} " + unit + " [{elapsed}<{remaining}]{postfix}") as bar:
+    with tqdm(total=progress(jobs, settings)[1], desc=config.name, disable=disable,
+              bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} iterations [{elapsed}<{remaining}]{postfix}") as bar:
         show(bar)
+        n, seconds = 1, work.segment_seconds  # iterations per round outside jobs mode, and a round's length
         while any(not j.done for j in jobs):
             active = [j for j in jobs if not j.done]
             mode = work.parallel if work.parallel != "auto" else ("jobs" if len(active) >= backend.workers else "evaluations")
-            if work.remote and mode == "jobs":
-                rows = jobs_round(jobs, active, settings, backend, config.on_divergence, work.segment_seconds)
+            in_workers, start = work.remote and mode == "jobs", time.perf_counter()
+            if in_workers:
+                rows = jobs_round(jobs, active, settings, backend, config.on_divergence, seconds)
             else:
-                rows = advance(active, settings, 1, backend.evaluate, config.on_divergence)
+                rows = advance(active, settings, n, backend.evaluate, config.on_divergence)
+            advanced = time.perf_counter()
             journal.commit(jobs, rows)
-            show(bar)
-        if todo:
-            bar.set_postfix_str("test functions")
-        per_round = 2 * backend.workers if work.remote else 1
-        while todo:
-            batch, todo = todo[:per_round], todo[per_round:]
-            for cell, evaluations in zip(batch, backend.map(_run_cell, [(table, c) for c in batch])):
-                cells[cell] = np.asarray(evaluations, dtype=float).tolist()
-            journal.commit(jobs, [])
+            # a round lasts segment_seconds, or longer where its checkpoint would cost more than a tenth of it
+            seconds = max(work.segment_seconds, 10 * (time.perf_counter() - advanced))
+            if not in_workers:
+                n = segment_iterations((advanced - start) / n, seconds)
             show(bar)
     journal.commit(jobs, [], finished=True)
 
