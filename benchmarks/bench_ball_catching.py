@@ -44,9 +44,11 @@ def main() -> None:
 
     task = BallCatching()
     start = task.initial_states(np.zeros((1, 2)))[0]
-    raw = max(task.sim.raw_steps_per_second(start, np.zeros(4), steps, n) for _ in range(args.repeats))
+    def raw_rate() -> float:  # best of repeats; measured before and after the task (this VM's speed drifts)
+        return max(task.sim.raw_steps_per_second(start, np.zeros(4), steps, n) for _ in range(args.repeats))
+
+    raw = raw_rate()
     print(f"model ball_catching.xml: {steps} steps per episode, batch of {n}")
-    print(f"raw mj_step(model, data, {steps}):          {raw / 1e3:7.1f} k steps/s")
 
     weights = np.zeros((4, 15))
     weights[3, 10], weights[3, 14] = -2.0, 2.0  # closes as the ball arrives: full-length episodes
@@ -68,17 +70,24 @@ def main() -> None:
         in_rollout[0] += time.perf_counter() - started
         return out
 
+    measured = []
     for label, fn in (("deterministic linear controller", lambda: task.run(greedy, n, None, offsets=offsets)),
                       ("linear controller + SDE (learner)", explorative)):
         episodes = fn()
         simulated = int(episodes.lengths.sum()) * SUBSTEPS
         seconds = best_time(fn, args.repeats)
         task.sim.rollout, in_rollout[0] = timed_rollout, 0.0
+        started = time.perf_counter()
         fn()
+        share = in_rollout[0] / (time.perf_counter() - started)
         task.sim.rollout = real_rollout
+        measured.append((label, simulated, seconds, share))
+    raw = max(raw, raw_rate())
+    print(f"raw mj_step(model, data, {steps}):          {raw / 1e3:7.1f} k steps/s")
+    for label, simulated, seconds, share in measured:
         print(f"run, {label}: {simulated / seconds / 1e3:7.1f} k steps/s = {simulated / seconds / raw:4.2f}x raw "
               f"({simulated // (n * SUBSTEPS)} of {N_CONTROL} control steps per episode on average; "
-              f"{in_rollout[0] / (in_rollout[0] + max(seconds - in_rollout[0], 0)) * 100:3.0f}% in mujoco.rollout)")
+              f"{share * 100:3.0f}% of the time in mujoco.rollout)")
 
 
 if __name__ == "__main__":
