@@ -158,14 +158,8 @@ class HeldActionNoise(GaussianActionNoise):
     and with ``"exact"`` the same scores.
     """
 
-    def __init__(
-        self,
-        n_actions: int = 1,
-        std=PYBRAIN_NORMAL_STD,
-        p: float = 0.25,
-        score_only_at_resampling: bool = False,
-        score: str | None = None,
-    ) -> None:
+    def __init__(self, n_actions: int = 1, std=PYBRAIN_NORMAL_STD, p: float = 0.25,
+                 score_only_at_resampling: bool = False, score: str | None = None) -> None:
         # default p = 0.25: [RS10] Fig. 6, as fast as 0.125 and the faster of the tried {1, .5, .25, .125}
         if isinstance(p, bool) or not isinstance(p, numbers.Real) or not 0.0 < float(p) <= 1.0:
             raise ValueError(f"p (perturbation probability) must be a number in (0, 1], got {p!r}")
