@@ -163,6 +163,24 @@ class BallCatching:
         return ctrl
 
     # ---- episodes ----------------------------------------------------------------------------
+    def control_step(self, states: np.ndarray, actions: np.ndarray, t: int):
+        """One 50 Hz control step (``SUBSTEPS`` physics steps) of states ``(N, nstate)`` under
+        controller outputs ``(N, 4)``, at control step ``t`` (0-based).
+
+        Returns ``(next states (N, nstate), reward (N,), ended (N,) bool, unstable (N,) bool)``: the
+        [RS10] reward of the step (``-min(distance, 3)``, or for a floor contact ``-3`` times this and
+        every later step); ``ended`` is a floor contact or an unstable simulation, whose row keeps
+        its last finite state.
+        """
+        ctrl = np.repeat(self.controls(actions)[:, None], SUBSTEPS, axis=1)
+        after = self.sim.rollout(states, ctrl)
+        blown = unstable(after)
+        next_states = np.where(blown[:, None], states, after[:, -1])
+        ended = self.on_floor(next_states) | blown
+        distance = np.minimum(self.ball_distance(next_states), DISTANCE_CAP)
+        reward = np.where(ended, FLOOR_REWARD * (N_CONTROL - t), -distance)
+        return next_states, reward, ended, blown
+
     def simulate(self, policy: Callable, offsets: np.ndarray, record: bool = True):
         """Closed-loop episodes from the releases ``offsets (N, 2)``: ``policy(obs (N, 15), t) ->
         (N, 4)`` once per control step, with every row (rows of ended episodes are ignored).
@@ -194,14 +212,8 @@ class BallCatching:
             if record:
                 observations[live, t], actions[live, t], alive[live, t] = obs[live], act[live], True
             rows = np.flatnonzero(live)
-            ctrl = np.repeat(self.controls(act[rows])[:, None], SUBSTEPS, axis=1)
-            after = self.sim.rollout(states[rows], ctrl)
-            blown = unstable(after)
-            states[rows] = np.where(blown[:, None], states[rows], after[:, -1])
-            floor = self.on_floor(after[:, -1]) | blown
-            distance = np.minimum(self.ball_distance(states[rows]), DISTANCE_CAP)
-            remaining = N_CONTROL - t  # this step and every later one
-            rewards[rows, t] = np.where(floor, FLOOR_REWARD * remaining, -distance) / N_CONTROL
+            states[rows], reward, floor, blown = self.control_step(states[rows], act[rows], t)
+            rewards[rows, t] = reward / N_CONTROL
             broken[rows] |= blown
             terminated[rows] |= floor
             live[rows] &= ~floor

@@ -1,6 +1,6 @@
 """Ball catching as a gymnasium environment, ``gymnasium.make("policysearch/BallCatching-v0")``:
-one ``step`` is one 50 Hz control step of ``BallCatching.simulate`` on a batch of one, so its
-numbers are those of the step task's episodes."""
+one ``step`` is ``BallCatching.control_step`` on a batch of one, the step the task's batched
+episodes take, so its numbers are those of the step task's episodes."""
 
 from __future__ import annotations
 
@@ -9,9 +9,7 @@ from typing import ClassVar
 import gymnasium
 import numpy as np
 
-from policysearch.tasks.ball_catching import (ACTION_DIM, DISTANCE_CAP, FLOOR_REWARD, HOLD_RADIUS, N_CONTROL,
-                                              OBSERVATION_DIM, SUBSTEPS, BallCatching)
-from policysearch.tasks.mujoco_core import unstable
+from policysearch.tasks.ball_catching import ACTION_DIM, HOLD_RADIUS, N_CONTROL, OBSERVATION_DIM, BallCatching
 
 ENV_ID = "policysearch/BallCatching-v0"
 
@@ -58,19 +56,14 @@ class BallCatchingEnv(gymnasium.Env):
         a = np.asarray(action, dtype=float)
         if a.shape != (ACTION_DIM,) or not np.all(np.isfinite(a)):
             raise ValueError(f"action must be {ACTION_DIM} finite numbers, got {a!r}")
-        ctrl = np.repeat(self.task.controls(a[None])[:, None], SUBSTEPS, axis=1)
-        after = self.task.sim.rollout(self._state[None], ctrl)
-        blown = bool(unstable(after)[0])
-        if not blown:
-            self._state = after[0, -1]
-        self._t += 1
-        floor = blown or bool(self.task.on_floor(self._state[None])[0])
-        distance = float(self.task.ball_distance(self._state[None])[0])
-        reward = FLOOR_REWARD * (N_CONTROL - self._t + 1) if floor else -min(distance, DISTANCE_CAP)
+        states, reward, ended, blown = self.task.control_step(self._state[None], a[None], self._t)
+        self._state, self._t = states[0], self._t + 1
+        floor = bool(ended[0])
         truncated = not floor and self._t >= N_CONTROL
         self._done = floor or truncated
-        info = {"state": self._state.copy(), "caught": truncated and distance <= HOLD_RADIUS, "unstable": blown}
-        return self.task.observe(self._state[None])[0], float(reward), floor, truncated, info
+        caught = truncated and float(self.task.ball_distance(states)[0]) <= HOLD_RADIUS
+        info = {"state": self._state.copy(), "caught": caught, "unstable": bool(blown[0])}
+        return self.task.observe(states)[0], float(reward[0]), floor, truncated, info
 
     def render(self):
         if self.render_mode != "rgb_array" or self._state is None:
