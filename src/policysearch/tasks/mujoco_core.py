@@ -151,9 +151,10 @@ class Simulation:
         mujoco.mj_getState(self.model, data, out, self._spec)
         return out
 
-    def rollout(self, initial_states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+    def rollout(self, initial_states: np.ndarray, controls: np.ndarray, sensors: bool = False):
         """Open-loop episodes in C: ``initial_states (N, nstate)``, ``controls (N, T, nu)`` ->
-        states after each step ``(N, T, nstate)``."""
+        states after each step ``(N, T, nstate)``; with ``sensors=True`` also the model's sensor
+        readings after each step ``(N, T, nsensordata)``, as ``(states, sensordata)``."""
         from mujoco import rollout
 
         initial_states = np.ascontiguousarray(initial_states, dtype=float)
@@ -163,11 +164,13 @@ class Simulation:
             raise ValueError(f"rollout needs initial_states ({n}, {self.nstate}) and controls (N, T, {self.model.nu}), "
                              f"got {initial_states.shape} and {controls.shape}")
         out = np.empty((n, steps, self.nstate))
+        readings = np.empty((n, steps, self.model.nsensordata)) if sensors else None
         for lo in range(0, n, self.chunk):
             hi = min(n, lo + self.chunk)
             rollout.rollout(self.model, self.datas, initial_states[lo:hi], controls[lo:hi], state=out[lo:hi],
+                            sensordata=None if readings is None else readings[lo:hi],
                             skip_checks=False, persistent_pool=self.threads > 1)
-        return out
+        return (out, readings) if sensors else out
 
     def lockstep(self, initial_states: np.ndarray, controller, n_control: int, substeps: int = 1) -> np.ndarray:
         """Closed-loop episodes: ``controller(states (N, nstate), k) -> ctrl (N, nu)`` is called with
