@@ -59,6 +59,8 @@ TASKS = LazyRegistry({
     "ball-bouncing": "policysearch.tasks.ball_bouncing:BallBouncing",
     "ball-bouncing-hits": "policysearch.tasks.ball_bouncing_steps:BallBouncingHits",
     "ball-catching": "policysearch.tasks.ball_catching:BallCatching",
+    "biped-standing": "policysearch.tasks.biped_standing:BipedStanding",
+    "object-grasping": "policysearch.tasks.object_grasping:ObjectGrasping",
     **{name: f"policysearch.tasks.functions:{name.capitalize()}" for name in FUNCTION_NAMES},
 })
 OPTIMIZERS = LazyRegistry({
