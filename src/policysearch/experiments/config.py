@@ -111,18 +111,22 @@ class FinalTest:
     method ``method(final_means (R, dim)) -> (R,)`` scores each repetition's final mean (e.g. the
     fraction of fixed release points a ball-catching policy catches); a repetition succeeds when
     its score is >= ``threshold``. ``stated``: setting key -> what the reproduced paper says of it,
-    printed beside the measured counts."""
+    printed beside the measured counts. ``baselines``: also score the hand-made policies of each
+    task's ``baselines() -> {label: theta (dim,)}`` (e.g. a constant posture), as rows of their own."""
 
     method: str
     label: str = ""  # what a success is called in the summary; default: the method's name
     threshold: float = 1.0
     stated: dict = field(default_factory=dict)
+    baselines: bool = False
 
     def __post_init__(self) -> None:
         if not self.method.isidentifier():
             raise ValueError(f"final_test method must be a task method's name, got {self.method!r}")
         if isinstance(self.threshold, bool) or not isinstance(self.threshold, (int, float)) or not math.isfinite(self.threshold):
             raise ValueError(f"final_test threshold must be a finite number, got {self.threshold!r}")
+        if not isinstance(self.baselines, bool):
+            raise ValueError(f"final_test baselines must be true or false, got {self.baselines!r}")
 
 
 @dataclass(frozen=True)

@@ -225,10 +225,31 @@ def final_test_scores(run) -> dict:
     return out
 
 
-def final_test_csv(scores: dict) -> bytes:
-    """``setting,repetition,score`` rows of ``final_test_scores``."""
+def final_test_baselines(run) -> list[tuple[str, str, float]]:
+    """``(task, label, score)`` of the final test on each distinct task's ``baselines()`` policies,
+    for a config whose ``final_test`` asks for them (a task without ``baselines`` has none)."""
+    from policysearch.experiments.registry import make_task
+
+    test, seen, out = run.config.final_test, set(), []
+    for res in run.results.values():
+        name, options = res.setting.task, res.setting.task_options
+        ident = (name, repr(sorted(options.items())))
+        if ident in seen:
+            continue
+        seen.add(ident)
+        task = make_task(name, options)
+        for label, theta in getattr(task, "baselines", dict)().items():
+            score = float(np.asarray(getattr(task, test.method)(np.asarray(theta, dtype=float)[None])).reshape(-1)[0])
+            out.append((name, label, score))
+    return out
+
+
+def final_test_csv(scores: dict, baselines=()) -> bytes:
+    """``setting,repetition,score`` rows of ``final_test_scores``; then ``baseline:TASK:LABEL,0,score``
+    rows of ``final_test_baselines``."""
     rows = ["setting,repetition,score"]
     rows += [f"{key},{rep},{score!r}" for key, values in scores.items() for rep, score in enumerate(values.tolist())]
+    rows += [f"\"baseline:{task}:{label}\",0,{score!r}" for task, label, score in baselines]
     return ("\n".join(rows) + "\n").encode()
 
 
@@ -261,6 +282,10 @@ def _final_test_table(run) -> list[str]:
             found = f" {int(reached.sum())}/{reached.size} |"
         lines.append(f"| `{key}` | {k}/{n} | {_fmt(low)}-{_fmt(high)} | {_fmt(mean[0])} ± {_fmt(half[0])} |{found} "
                      f"{test.stated.get(key, '')} |")
+    for task, name, score in run.final_baselines:  # one fixed policy: its score, no spread
+        verdict = "succeeds" if score >= test.threshold else "fails"
+        lines.append(f"| baseline on `{task}`: {name} | {verdict} | n/a | {_fmt(score)} |{' n/a |' if found_head else ''} "
+                     "(hand-made policy, not learned) |")
     pairs = {}
     for comp in run.config.comparisons:  # one row per pair of settings (a pair may be compared twice)
         if comp.better in successes and comp.worse in successes:
@@ -356,7 +381,8 @@ def write_report(run, progress=None) -> None:
     run.figures, run.trace_notes = [], {}
     if run.config.final_test is not None and run.results:
         run.final_test = final_test_scores(run)
-        atomic_write(run.run_dir / "final_test.csv", final_test_csv(run.final_test))
+        run.final_baselines = final_test_baselines(run) if run.config.final_test.baselines else []
+        atomic_write(run.run_dir / "final_test.csv", final_test_csv(run.final_test, run.final_baselines))
     for done, figure in enumerate(figures, start=1):
         notes = run.trace_notes.setdefault(figure.name, []) if figure.kind == "trace" else None
         run.figures += plot_figure(run, figure, notes)

@@ -43,6 +43,7 @@ class RunResult:
     function_table: str | None = None  # markdown, when the config asked for one
     task_warnings: dict = field(default_factory=dict)  # {kind: episodes} from warnings.json
     final_test: dict = field(default_factory=dict)  # {setting: scores (R,)} when the config has a final_test
+    final_baselines: list = field(default_factory=list)  # [(task, label, score)] of final_test's baselines
 
     @property
     def summary_path(self) -> Path:
