@@ -47,3 +47,25 @@ def test_baselines_are_scored_beside_the_learners(tmp_path, sphere_task):
     assert "baseline" not in plain.summary_path.read_text()
     with pytest.raises(ValueError, match="baselines must be true or false"):
         FinalTest(method="near", baselines="yes")
+
+
+def test_each_task_reaches_for_its_own_target(tmp_path):
+    # two tasks in one experiment: the sphere's target is easy, the ellipsoid's unreachable in 4 iterations
+    settings = (Setting(key="s", task="sphere", task_options={"dim": 3}, optimizer="cmaes", initial_mean=1.0,
+                        initial_std=0.5, iterations=4, repetitions=2),
+                Setting(key="e", task="ellipsoid", task_options={"dim": 3}, optimizer="cmaes", initial_mean=1.0,
+                        initial_std=0.5, iterations=4, repetitions=2))
+    config = ExperimentConfig(name="t", settings=settings, target_return={"sphere": -100.0, "ellipsoid": -1e-12})
+    assert (config.target_for("s"), config.target_for("e")) == (-100.0, -1e-12)
+    result = run(config, tmp_path / "out", show_progress=False)
+    summary = result.summary_path.read_text()
+    assert "target (its task's) | iterations to reach it" in summary
+    rows = {line.split("|")[1].strip(): line for line in summary.splitlines() if line.startswith("| `")}
+    assert rows["`s`"].endswith("| -100 | 1 [1-1] | 7 [7-7] |")  # CMA-ES's 7 samples per iteration in dim 3
+    assert rows["`e`"].endswith("| -1e-12 | never in 4 | never in 28 |")
+    with pytest.raises(ValueError, match="names the task 'rastrigin', which no setting runs"):
+        ExperimentConfig(name="t", settings=settings, target_return={"rastrigin": 0.0})
+    with pytest.raises(ValueError, match="target_return for 'sphere' must be a finite number"):
+        ExperimentConfig(name="t", settings=settings, target_return={"sphere": "high"})
+    with pytest.raises(ValueError, match="target_return must be a finite number or a table"):
+        ExperimentConfig(name="t", settings=settings, target_return="high")

@@ -137,7 +137,9 @@ class ExperimentConfig:
     figures: tuple[Figure, ...] = ()
     comparisons: tuple[Comparison, ...] = ()
     on_divergence: str = "error"  # "stop": a diverged repetition is recorded and ended
-    target_return: float | None = None  # summary reports iterations until the average return reaches it
+    # summary reports iterations until the average return reaches it; a table {task: return} gives
+    # each task its own target (a preset of several tasks)
+    target_return: float | dict | None = None
     success: dict = field(default_factory=dict)  # name -> return threshold, e.g. {"balanced": -200.0}
     success_window: int = 50  # episodes in the running mean that must exceed a success threshold
     function_table: FunctionTable | None = None  # optional: evaluations-to-target on test functions
@@ -159,8 +161,20 @@ class ExperimentConfig:
             missing = set(fig.settings) - known
             if missing:
                 raise ValueError(f"figure {fig.name!r} names unknown settings {sorted(missing)}; known: {keys}")
+        targets = self.target_return if isinstance(self.target_return, dict) else {}
+        if self.target_return is not None and not targets:
+            if isinstance(self.target_return, bool) or not isinstance(self.target_return, (int, float)) \
+                    or not math.isfinite(self.target_return):
+                raise ValueError(f"target_return must be a finite number or a table {{task: return}}, got {self.target_return!r}")
+        for task, value in targets.items():
+            if task not in {s.task for s in self.settings}:
+                raise ValueError(f"target_return names the task {task!r}, which no setting runs; "
+                                 f"tasks: {sorted({s.task for s in self.settings})}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"target_return for {task!r} must be a finite number, got {value!r}")
         for comp in self.comparisons:
-            if comp.metric == "speed" and self.target_return is None:
+            if comp.metric == "speed" and comp.better in known and comp.worse in known \
+                    and None in (self.target_for(comp.better), self.target_for(comp.worse)):
                 raise ValueError(f"comparison {comp.claim!r} uses metric 'speed', which needs target_return")
             missing = {comp.better, comp.worse} - known
             if missing:
@@ -170,6 +184,13 @@ class ExperimentConfig:
 
     def setting(self, key: str) -> Setting:
         return next(s for s in self.settings if s.key == key)
+
+    def target_for(self, key: str) -> float | None:
+        """The target return of setting ``key``: ``target_return``, or its task's entry in the table."""
+        if isinstance(self.target_return, dict):
+            value = self.target_return.get(self.setting(key).task)
+            return None if value is None else float(value)
+        return self.target_return
 
     def render(self, text: str, keys=None) -> str:
         """Preset text with ``{repetitions}``, ``{iterations}`` and ``{episodes}`` replaced by what

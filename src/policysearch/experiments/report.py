@@ -81,10 +81,14 @@ def _diverged(res) -> str:
 def _settings_table(run) -> list[str]:
     from policysearch.experiments.stats import mean_ci
 
-    target = run.config.target_return
+    per_task = isinstance(run.config.target_return, dict)  # each setting reaches for its task's target
+    any_target = any(run.config.target_for(key) is not None for key in run.results)
     head = ("| setting | label | initial std | iterations run | diverged | worse than start (of n) | "
             "final return: mean ± 95% CI (n) | median | final mean std |")
-    if target is not None:
+    if per_task and any_target:
+        head += " target (its task's) | iterations to reach it: median [range] | rollouts to reach it |"
+    elif any_target:
+        target = run.config.target_return
         head += f" iterations to reach {_fmt(target)}: median [range] | rollouts to reach {_fmt(target)} |"
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for key, res in run.results.items():
@@ -110,12 +114,17 @@ def _settings_table(run) -> list[str]:
             why = "n/a (all diverged)" if not ok.any() else "n/a (no iteration finished)"
             cells = ["n/a", why, "n/a", "n/a"]
         row = f"| `{key}` | {s.display_label} | {reading} | {_iterations_run(res, ok)} | {_diverged(res)} | " + " | ".join(cells) + " |"
+        target = run.config.target_for(key)
+        if per_task and any_target:
+            row += f" {'n/a' if target is None else _fmt(target)} |"
         if target is not None:
             limit = int(np.nanmax(res.episodes)) if np.isfinite(res.episodes).any() else 0
             row += (
                 f" {_fmt_iterations(iterations_to_target(res, target), res.mean_return.shape[1])} |"
                 f" {_fmt_iterations(episodes_to_target(res, target), limit)} |"
             )
+        elif any_target:
+            row += " n/a | n/a |"
         lines.append(row)
     return lines
 
@@ -185,10 +194,11 @@ def _comparison_rows(run) -> list[str]:
             else:
                 effect = f"diverged: {better.n_diverged} / {worse.n_diverged} of {len(a)} repetitions"
         else:
-            target = run.config.target_return
-            ia, ib = episodes_to_target(better, target), episodes_to_target(worse, target)
+            ta, tb = run.config.target_for(comp.better), run.config.target_for(comp.worse)
+            ia, ib = episodes_to_target(better, ta), episodes_to_target(worse, tb)
             a, b = -ia, -ib  # fewer rollouts is better
-            shown = f"rollouts to {_fmt(target)}, median: {_fmt(np.median(ia))} / {_fmt(np.median(ib))}".replace("n/a", "never")
+            reach = _fmt(ta) if ta == tb else f"{_fmt(ta)} / {_fmt(tb)}"
+            shown = f"rollouts to {reach}, median: {_fmt(np.median(ia))} / {_fmt(np.median(ib))}".replace("n/a", "never")
             if np.isfinite(np.median(ia)) and np.isfinite(np.median(ib)):
                 effect = f"{_fmt(np.median(ib) / np.median(ia))}x fewer rollouts"
             else:
@@ -260,13 +270,18 @@ def _final_test_table(run) -> list[str]:
 
     test, target = run.config.final_test, run.config.target_return
     label = test.label or test.method
-    found_head = "" if target is None else f" reached {_fmt(target)} in some iteration (of n) |"
+    if isinstance(target, dict):  # each task its own target
+        shown_target = "its task's target (" + ", ".join(f"{t}: {_fmt(v)}" for t, v in target.items()) + ")"
+        found_head = " reached its task's target in some iteration (of n) |"
+    else:
+        shown_target = "" if target is None else f"the target {_fmt(target)}"
+        found_head = "" if target is None else f" reached {_fmt(target)} in some iteration (of n) |"
     lines = ["", f"## Final policies: {label}", "",
              f"Each repetition's final mean replayed without exploration by the task's `{test.method}` (score in "
              f"final_test.csv); a repetition succeeds (*{label}*) when its score is >= {_fmt(test.threshold)}. "
              "Successes with their Wilson 95% interval; mean score with its 95% Student-t interval"
              + ("" if target is None else f"; and the repetitions in which some iteration's average return reached "
-                f"the target {_fmt(target)} (a solution found, whether or not the final policy kept it)") + ".", "",
+                f"{shown_target} (a solution found, whether or not the final policy kept it)") + ".", "",
              f"| setting | {label} (of n) | 95% interval | mean score ± 95% CI |{found_head} stated in the paper |",
              "|---|---|---|---|---|" + ("---|" if found_head else "")]
     successes = {}
@@ -278,8 +293,12 @@ def _final_test_table(run) -> list[str]:
         mean, half, _ = mean_ci(have[:, None]) if n else (np.array([np.nan]), np.array([np.nan]), None)
         found = ""
         if found_head:  # did the learner ever reach the target, kept or not?
-            reached = np.isfinite(iterations_to_target(run.results[key], target))
-            found = f" {int(reached.sum())}/{reached.size} |"
+            own = run.config.target_for(key)
+            if own is None:
+                found = " n/a |"
+            else:
+                reached = np.isfinite(iterations_to_target(run.results[key], own))
+                found = f" {int(reached.sum())}/{reached.size} |"
         lines.append(f"| `{key}` | {k}/{n} | {_fmt(low)}-{_fmt(high)} | {_fmt(mean[0])} ± {_fmt(half[0])} |{found} "
                      f"{test.stated.get(key, '')} |")
     for task, name, score in run.final_baselines:  # one fixed policy: its score, no spread
