@@ -1,7 +1,8 @@
 """policysearch: learning robot skills by policy search over movement primitives.
 
 Importing the package registers its gymnasium environments (``policysearch/CartPoleBalance-v0``,
-``policysearch/BallBouncing-v0``, ``policysearch/BallCatching-v0``)
+``policysearch/BallBouncing-v0``, ``policysearch/BallCatching-v0``, ``policysearch/BipedStanding-v0``,
+``policysearch/ObjectGrasping-v0``)
 by entry point, without importing the simulators themselves.
 """
 
@@ -14,7 +15,9 @@ except _metadata.PackageNotFoundError:  # running from a source tree that was ne
 
 GYM_ENVIRONMENTS = {"policysearch/CartPoleBalance-v0": "policysearch.tasks.cartpole_env:CartPoleBalanceEnv",
                     "policysearch/BallBouncing-v0": "policysearch.tasks.ball_bouncing_env:BallBouncingEnv",
-                    "policysearch/BallCatching-v0": "policysearch.tasks.ball_catching_env:BallCatchingEnv"}
+                    "policysearch/BallCatching-v0": "policysearch.tasks.ball_catching_env:BallCatchingEnv",
+                    "policysearch/BipedStanding-v0": "policysearch.tasks.biped_standing_env:BipedStandingEnv",
+                    "policysearch/ObjectGrasping-v0": "policysearch.tasks.object_grasping_env:ObjectGraspingEnv"}
 
 
 def _register_environments() -> None:
