@@ -193,3 +193,24 @@ def test_report_docs_copies_the_overview_it_just_drew(tmp_path, capsys):
     copied = tmp_path / "docs" / "tiny_overview.png"
     assert copied.read_bytes() == (run_dir / "figures" / "tiny.png").read_bytes()  # redrawn, then copied
     assert f"copied:  {copied}" in capsys.readouterr().out
+
+
+def test_presets_list_show_and_copy(tmp_path, capsys):
+    from policysearch.experiments.config import preset_names
+
+    assert main(["presets"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == preset_names()
+    hw5 = next(line for line in lines if line.startswith("hw5 "))
+    assert "10 repetitions" in hw5 and "{" not in hw5  # the preset's sizes filled in
+    assert main(["presets", "show", "hw5"]) == 0
+    shown = capsys.readouterr().out
+    assert tomllib.loads(shown)["name"] == "hw5"
+    target = tmp_path / "mine" / "hw5.toml"
+    assert main(["presets", "copy", "hw5", str(target)]) == 0
+    capsys.readouterr()
+    assert target.read_text() == shown and load_config(target) == load_preset("hw5")
+    assert main(["presets", "copy", "hw5", str(target)]) == 2  # never overwritten silently
+    assert "exists; give another FILE or --force" in one_line_error(capsys)
+    assert main(["presets", "show", "hw55"]) == 2
+    assert "unknown preset 'hw55'; did you mean 'hw5'?" in one_line_error(capsys)

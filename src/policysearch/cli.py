@@ -142,6 +142,18 @@ def build_parser() -> argparse.ArgumentParser:
                      "numbers) or .txt (whitespace-separated numbers)")
 
     sub.add_parser("list", help="list presets, tasks and optimizers", description="List what the other commands accept.")
+
+    pre = sub.add_parser("presets", help="list the presets, print one, or copy one to edit",
+                         description="policysearch presets: one line per preset; presets show NAME: its TOML; "
+                         "presets copy NAME FILE: write it to FILE, to edit and run with policysearch run --config FILE.",
+                         epilog="e.g. policysearch presets copy hw5 my_hw5.toml && policysearch run --config my_hw5.toml")
+    pre_sub = pre.add_subparsers(dest="presets_command", metavar="ACTION")
+    show = pre_sub.add_parser("show", help="print a preset's TOML")
+    show.add_argument("name", help="preset name (policysearch presets lists them)")
+    copy = pre_sub.add_parser("copy", help="write a preset's TOML to a file, to edit")
+    copy.add_argument("name", help="preset name")
+    copy.add_argument("file", help="the TOML file to write (an existing file is not overwritten without --force)")
+    copy.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
     return parser
 
 
@@ -244,6 +256,33 @@ def _list() -> None:
           "--option exploration=" + "|".join(EXPLORERS) + ")")
 
 
+def _presets(args) -> None:
+    """``policysearch presets [show NAME | copy NAME FILE]``."""
+    from pathlib import Path
+
+    from policysearch.experiments.config import preset_names, preset_text
+
+    if args.presets_command is None:
+        from policysearch.experiments.config import load_preset
+
+        width = max(map(len, preset_names()))
+        for name in preset_names():
+            config = load_preset(name)
+            first = config.render(" ".join(config.description.split()).split(". ")[0].rstrip("."))
+            print(f"{name:<{width}}  {first}")
+        return
+    text = preset_text(args.name)
+    if args.presets_command == "show":
+        print(text, end="")
+        return
+    target = Path(args.file)
+    if target.exists() and not args.force:
+        raise ValueError(f"{target} exists; give another FILE or --force to overwrite it")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(text)
+    print(f"wrote:   {target} (run it with: policysearch run --config {target})")
+
+
 def _headline(result) -> list[str]:
     """The first lines a person reads: each setting's final return and divergences."""
     import numpy as np
@@ -264,6 +303,9 @@ def _headline(result) -> list[str]:
 def _execute(args) -> int:
     if args.command == "list":
         _list()
+        return 0
+    if args.command == "presets":
+        _presets(args)
         return 0
     if args.command == "render":
         return _render(args)

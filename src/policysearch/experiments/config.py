@@ -284,13 +284,21 @@ def preset_names() -> list[str]:
     return sorted(p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
-def load_preset(name: str) -> ExperimentConfig:
-    """The named reproduction preset, e.g. ``"hw5"``."""
+def preset_text(name: str) -> str:
+    """The TOML text of the named preset; ValueError naming the closest preset for a typo."""
+    import difflib
+
     names = preset_names()
     if name not in names:
-        raise ValueError(f"unknown preset {name!r}; available: {', '.join(names)}")
-    text = (resources.files("policysearch.experiments") / "presets" / f"{name}.toml").read_text()
-    return ExperimentConfig.from_dict(tomllib.loads(text))
+        close = difflib.get_close_matches(name, names, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ValueError(f"unknown preset {name!r}; {hint}available: {', '.join(names)}")
+    return (resources.files("policysearch.experiments") / "presets" / f"{name}.toml").read_text()
+
+
+def load_preset(name: str) -> ExperimentConfig:
+    """The named reproduction preset, e.g. ``"hw5"``."""
+    return ExperimentConfig.from_dict(tomllib.loads(preset_text(name)))
 
 
 def _upgrade_run_config(data: dict) -> dict:
