@@ -79,3 +79,23 @@ def test_step_based_learners_take_a_recurrent_controller():
         policy = learner.ask(rng)
         learner.tell(task.run(policy, policy.n_episodes, rng))
     assert learner.iteration == 3 and np.all(np.isfinite(learner.mean)) and np.any(learner.mean != 0)
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_each_rows_outputs_are_bitwise_independent_of_the_batch(shared):
+    # the Jordan net contracts its layers by stacked BLAS products (controllers.matvec): a row's numbers
+    # must not depend on its batch (the backends split batches anywhere), at the robot tasks' widths
+    net = JordanController(41, 20, 11)
+    rng = np.random.default_rng(7)
+    n = 37
+    params = net.init_params(rng, 0.3) if shared else net.init_params(rng, 0.3) + 0.1 * rng.normal(size=(n, net.n_params))
+    obs = rng.normal(size=(n, 5, 41))
+    batched = net.sequence(params, obs)
+    for lo, hi in ((0, 1), (3, 4), (5, 21), (20, 37), (36, 37)):
+        part = params if shared else params[lo:hi]
+        np.testing.assert_array_equal(net.sequence(part, obs[lo:hi]), batched[lo:hi])
+    # and the products equal the sequential sums to rounding
+    from policysearch.policies.controllers import _contract, matvec
+
+    w, x = rng.normal(size=(n, 20, 52)), rng.normal(size=(n, 52))
+    np.testing.assert_allclose(matvec(w, x), _contract(w, x), rtol=1e-12, atol=1e-12)

@@ -25,6 +25,14 @@ def _contract(weights: np.ndarray, x: np.ndarray) -> np.ndarray:
     return acc
 
 
+def matvec(weights: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``_contract``'s result by one stacked matrix-vector product per row: ~20x faster for wide
+    inputs (the Jordan networks' 42-52), each row's numbers independent of the batch as well
+    (tests/test_recurrent.py), but summed in another order, so the linear and MLP controllers keep
+    ``_contract`` and the numbers they gave."""
+    return np.matmul(weights, x[:, :, None])[..., 0]
+
+
 class _FlatController:
     """Shared checks for controllers whose parameters are one flat vector."""
 
@@ -129,12 +137,13 @@ class MLPController(_FlatController):
         b2 = params[:, o[3] : o[4]] if self.bias else None
         return w1, b1, w2, b2
 
-    def forward(self, p: np.ndarray, o: np.ndarray):
-        """``(outputs (N, O), hidden (N, H), W2 (1|N, O, H))`` for checked ``p (1|N, P)`` and ``o (N, I)``."""
+    def forward(self, p: np.ndarray, o: np.ndarray, contract=_contract):
+        """``(outputs (N, O), hidden (N, H), W2 (1|N, O, H))`` for checked ``p (1|N, P)`` and ``o (N, I)``;
+        ``contract(weights (1|N, O, I), x (N, I)) -> (N, O)`` applies each layer."""
         w1, b1, w2, b2 = self.unpack(p)
-        z = _contract(w1, o)
+        z = contract(w1, o)
         hidden = np.tanh(z + b1 if b1 is not None else z)
-        out = _contract(w2, hidden)
+        out = contract(w2, hidden)
         return (out + b2 if b2 is not None else out), hidden, w2
 
     def __call__(self, params, obs) -> np.ndarray:

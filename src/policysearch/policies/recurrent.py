@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from policysearch._validation import check_choice
-from policysearch.policies.controllers import MLPController
+from policysearch.policies.controllers import MLPController, matvec
 
 OUTPUTS = ("tanh", "linear")
 
@@ -50,7 +50,7 @@ class JordanController:
     def _layers(self, params, obs, state):
         """``(y, h, a, u)`` of one step for ``obs (N, I)`` and ``state (N, O)``: the feed-forward net on ``u = [o, state]``."""
         p, u = self._net._check(params, np.hstack([np.asarray(obs, dtype=float), np.asarray(state, dtype=float)]))
-        a, h, _ = self._net.forward(p, u)
+        a, h, _ = self._net.forward(p, u, matvec)
         return (np.tanh(a) if self.output == "tanh" else a), h, a, u
 
     def step(self, params, obs, state) -> tuple[np.ndarray, np.ndarray]:

@@ -117,6 +117,16 @@ class Simulation:
             self._local.datas = [mujoco.MjData(self.model) for _ in range(self.threads)]
         return self._local.datas
 
+    @property
+    def pool(self):
+        """This thread's ``mujoco.rollout.Rollout``, kept: a closed-loop episode calls it once per
+        control step, and a new one per call (and its checks) cost as much as a few physics steps."""
+        if not hasattr(self._local, "pool"):
+            from mujoco import rollout
+
+            self._local.pool = rollout.Rollout(nthread=self.threads if self.threads > 1 else 0)
+        return self._local.pool
+
     def qpos_index(self, joint: str) -> int:
         """Column of a joint's first qpos entry in a state vector."""
         return 1 + int(self.model.jnt_qposadr[self._joint(joint)])
@@ -155,7 +165,7 @@ class Simulation:
         """Open-loop episodes in C: ``initial_states (N, nstate)``, ``controls (N, T, nu)`` ->
         states after each step ``(N, T, nstate)``; with ``sensors=True`` also the model's sensor
         readings after each step ``(N, T, nsensordata)``, as ``(states, sensordata)``."""
-        from mujoco import rollout
+        import mujoco
 
         initial_states = np.ascontiguousarray(initial_states, dtype=float)
         controls = np.ascontiguousarray(controls, dtype=float)
@@ -164,12 +174,14 @@ class Simulation:
             raise ValueError(f"rollout needs initial_states ({n}, {self.nstate}) and controls (N, T, {self.model.nu}), "
                              f"got {initial_states.shape} and {controls.shape}")
         out = np.empty((n, steps, self.nstate))
-        readings = np.empty((n, steps, self.model.nsensordata)) if sensors else None
+        readings = np.empty((n, steps, self.model.nsensordata))  # rollout writes them whether asked or not
+        models, datas, pool = [self.model] * min(n, self.chunk), self.datas, self.pool
         for lo in range(0, n, self.chunk):
             hi = min(n, lo + self.chunk)
-            rollout.rollout(self.model, self.datas, initial_states[lo:hi], controls[lo:hi], state=out[lo:hi],
-                            sensordata=None if readings is None else readings[lo:hi],
-                            skip_checks=False, persistent_pool=self.threads > 1)
+            # shapes, dtypes and contiguity are checked above: MuJoCo's own checks are skipped
+            pool.rollout(models[: hi - lo], datas, initial_states[lo:hi], controls[lo:hi],
+                         control_spec=mujoco.mjtState.mjSTATE_CTRL.value, skip_checks=True, nstep=steps,
+                         state=out[lo:hi], sensordata=readings[lo:hi])
         return (out, readings) if sensors else out
 
     def lockstep(self, initial_states: np.ndarray, controller, n_control: int, substeps: int = 1) -> np.ndarray:
