@@ -38,6 +38,9 @@ class Setting:
     # below this, checked before the update (the function table's target); a divergence then counts
     # as never reaching it (recorded and ended, whatever on_divergence says)
     stop_below: float | None = None
+    # common random numbers: the samples an optimizer pairs (PGPE's antithetic mu +- eps) share one
+    # simulation seed, so a pair's return difference is the parameters' effect, not the task's noise
+    paired_seeds: bool = False
 
     def __post_init__(self) -> None:
         if not self.key or not all(ch.isalnum() or ch in "-_." for ch in self.key):
@@ -55,6 +58,8 @@ class Setting:
         if self.stop_below is not None and (isinstance(self.stop_below, bool) or not isinstance(self.stop_below, (int, float))
                                             or math.isnan(self.stop_below)):
             raise ValueError(f"setting {self.key!r}: stop_below must be a number, got {self.stop_below!r}")
+        if not isinstance(self.paired_seeds, bool):
+            raise ValueError(f"setting {self.key!r}: paired_seeds must be true or false, got {self.paired_seeds!r}")
 
     @property
     def display_label(self) -> str:

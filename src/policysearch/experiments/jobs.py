@@ -82,6 +82,9 @@ def new_job(settings, index: int, rep: int) -> Job:
     s = settings[index]
     task = task_for(s)
     job = Job(index, rep, s.optimizer, optimizer_for(s, task), search_rng(s.seed, rep))
+    if s.paired_seeds and not callable(getattr(job.optimizer, "seed_groups", None)):
+        raise ValueError(f"setting {s.key!r}: paired_seeds needs an optimizer that pairs its samples (pgpe), "
+                         f"not {s.optimizer!r}")
     mark_done(job, s)
     return job
 
@@ -114,6 +117,8 @@ def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seed
                 continue
             thetas = job.optimizer.ask(job.rng)
             seeds = sample_seeds(s.seed, job.repetition, job.iteration, thetas.shape[0])
+            if s.paired_seeds:  # one seed per pair: sample i takes the seed of the pair it belongs to
+                seeds = seeds[job.optimizer.seed_groups(thetas.shape[0])]
             batches.setdefault(id(task), [task, []])[1].append((job, thetas, seeds))
         for task, items in batches.values():
             returns = evaluate(task, np.concatenate([t for _, t, _ in items]), np.concatenate([z for _, _, z in items]))

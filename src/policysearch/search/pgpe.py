@@ -123,6 +123,14 @@ class PGPE:
         self._asked = np.vstack([mu + eps, mu - eps]) if self.config.symmetric else mu + eps
         return self._asked.copy()
 
+    def seed_groups(self, n: int) -> np.ndarray:
+        """``(n,)`` pair index of each of ``n`` asked samples: ``mu + eps_i`` and ``mu - eps_i`` share
+        index ``i`` (a runner with ``paired_seeds`` gives them one simulation seed); i.i.d. samples
+        are their own groups."""
+        if self.config.symmetric:
+            return np.tile(np.arange(n // 2), 2)
+        return np.arange(n)
+
     def tell(self, thetas, returns) -> None:
         """Update ``mu``, ``sigma`` and ``b`` from the returns ``(2 n_pairs,)`` of the asked ``thetas``."""
         thetas, returns = checked_tell(self._asked, thetas, returns, self.config)
