@@ -69,3 +69,28 @@ def test_each_task_reaches_for_its_own_target(tmp_path):
         ExperimentConfig(name="t", settings=settings, target_return={"sphere": "high"})
     with pytest.raises(ValueError, match="target_return must be a finite number or a table"):
         ExperimentConfig(name="t", settings=settings, target_return="high")
+
+
+def test_success_thresholds_by_task_and_the_success_comparison(tmp_path):
+    from policysearch.experiments.config import Comparison
+    from policysearch.experiments.report import episodes_to_success
+
+    settings = (Setting(key="s", task="sphere", task_options={"dim": 3}, optimizer="cmaes", initial_mean=1.0,
+                        initial_std=0.5, iterations=12, repetitions=3),
+                Setting(key="e", task="ellipsoid", task_options={"dim": 3}, optimizer="cmaes", initial_mean=1.0,
+                        initial_std=0.5, iterations=6, repetitions=3))
+    config = ExperimentConfig(name="t", settings=settings, success={"solved": {"sphere": -2.0, "ellipsoid": -1e-12}},
+                              success_window=14, comparisons=(Comparison("s", "e", "sphere first", metric="success"),))
+    assert config.success_threshold("solved", "e") == -1e-12
+    result = run(config, tmp_path / "out", show_progress=False)
+    summary = result.summary_path.read_text()
+    assert "| setting | solved (return >= its task's: sphere -2, ellipsoid -1e-12) |" in summary
+    sphere = episodes_to_success(result.results["s"], -2.0, 14)
+    assert np.all(np.isfinite(sphere)) and np.all(sphere >= 14)  # a full window first
+    assert np.all(np.isinf(episodes_to_success(result.results["e"], -1e-12, 14)))
+    row = next(line for line in summary.splitlines() if line.startswith("| sphere first"))
+    assert "rollouts to a running mean of 14 at -2 / -1e-12" in row and "reached the target in 3 / 0 of 3" in row
+    with pytest.raises(ValueError, match="uses metric 'success', which needs a success threshold"):
+        ExperimentConfig(name="t", settings=settings, comparisons=(Comparison("s", "e", "c", metric="success"),))
+    with pytest.raises(ValueError, match="success 'solved' names the task 'rastrigin'"):
+        ExperimentConfig(name="t", settings=settings, success={"solved": {"rastrigin": 0.0}})

@@ -13,7 +13,7 @@ from policysearch.experiments.function_table import FunctionTable
 
 DIVERGENCE_POLICIES = ("error", "stop")
 RUN_SIZE_FIELDS = ("repetitions", "iterations", "episodes")  # placeholders in preset text (ExperimentConfig.render)
-COMPARISON_METRICS = ("final", "speed")
+COMPARISON_METRICS = ("final", "speed", "success")
 
 
 @dataclass(frozen=True)
@@ -98,7 +98,9 @@ class Comparison:
     """A claim the summary checks about two settings.
 
     ``metric = "final"``: ``better`` ends with a higher average return than ``worse``;
-    ``"speed"``: ``better`` reaches the experiment's ``target_return`` with fewer rollouts.
+    ``"speed"``: ``better`` reaches the experiment's ``target_return`` with fewer rollouts;
+    ``"success"``: fewer rollouts until the running mean of ``success_window`` rollouts reaches the
+    first ``success`` threshold (steadier than one iteration's average on a noisy task).
     """
 
     better: str
@@ -145,7 +147,8 @@ class ExperimentConfig:
     # summary reports iterations until the average return reaches it; a table {task: return} gives
     # each task its own target (a preset of several tasks)
     target_return: float | dict | None = None
-    success: dict = field(default_factory=dict)  # name -> return threshold, e.g. {"balanced": -200.0}
+    # name -> return threshold, e.g. {"balanced": -200.0}, or name -> {task: threshold} (several tasks)
+    success: dict = field(default_factory=dict)
     success_window: int = 50  # episodes in the running mean that must exceed a success threshold
     function_table: FunctionTable | None = None  # optional: evaluations-to-target on test functions
     quick: dict = field(default_factory=dict)  # what --quick keeps: repetitions, settings (keys), iterations (a cap)
@@ -177,7 +180,17 @@ class ExperimentConfig:
                                  f"tasks: {sorted({s.task for s in self.settings})}")
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"target_return for {task!r} must be a finite number, got {value!r}")
+        for name, value in self.success.items():
+            table = value if isinstance(value, dict) else {None: value}
+            for task, threshold in table.items():
+                if task is not None and task not in {s.task for s in self.settings}:
+                    raise ValueError(f"success {name!r} names the task {task!r}, which no setting runs")
+                if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not math.isfinite(threshold):
+                    raise ValueError(f"success {name!r}: thresholds must be finite numbers (or a table {{task: number}}), "
+                                     f"got {threshold!r}")
         for comp in self.comparisons:
+            if comp.metric == "success" and not self.success:
+                raise ValueError(f"comparison {comp.claim!r} uses metric 'success', which needs a success threshold")
             if comp.metric == "speed" and comp.better in known and comp.worse in known \
                     and None in (self.target_for(comp.better), self.target_for(comp.worse)):
                 raise ValueError(f"comparison {comp.claim!r} uses metric 'speed', which needs target_return")
@@ -189,6 +202,13 @@ class ExperimentConfig:
 
     def setting(self, key: str) -> Setting:
         return next(s for s in self.settings if s.key == key)
+
+    def success_threshold(self, name: str, key: str) -> float | None:
+        """Setting ``key``'s threshold of the success ``name`` (None: its task has none)."""
+        value = self.success[name]
+        if isinstance(value, dict):
+            value = value.get(self.setting(key).task)
+        return None if value is None else float(value)
 
     def target_for(self, key: str) -> float | None:
         """The target return of setting ``key``: ``target_return``, or its task's entry in the table."""

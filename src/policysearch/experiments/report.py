@@ -150,6 +150,13 @@ def episodes_to_success(res, threshold: float, window: int) -> np.ndarray:
     return out
 
 
+def _threshold_text(value) -> str:
+    """A success threshold, or a table of them by task."""
+    if isinstance(value, dict):
+        return "its task's: " + ", ".join(f"{task} {_fmt(v)}" for task, v in value.items())
+    return _fmt(value)
+
+
 def _success_table(run) -> list[str]:
     cfg = run.config
     names = list(cfg.success)
@@ -160,13 +167,17 @@ def _success_table(run) -> list[str]:
         f"Rollouts until the running mean of the last {cfg.success_window} rollouts' returns first reaches the "
         "threshold: median [min-max] over the repetitions that got there, and how many did.",
         "",
-        "| setting | " + " | ".join(f"{n} (return >= {_fmt(cfg.success[n])})" for n in names) + " |",
+        "| setting | " + " | ".join(f"{n} (return >= {_threshold_text(cfg.success[n])})" for n in names) + " |",
         "|---|" + "---|" * len(names),
     ]
     for key, res in run.results.items():
         cells = []
         for name in names:
-            reached = episodes_to_success(res, cfg.success[name], cfg.success_window)
+            threshold = cfg.success_threshold(name, key)
+            if threshold is None:
+                cells.append("n/a")
+                continue
+            reached = episodes_to_success(res, threshold, cfg.success_window)
             ok = reached[np.isfinite(reached)]
             text = f"{_fmt(np.median(ok))} [{_fmt(ok.min())}-{_fmt(ok.max())}]" if ok.size else "never"
             cells.append(f"{text} ({ok.size}/{reached.size})")
@@ -194,10 +205,18 @@ def _comparison_rows(run) -> list[str]:
             else:
                 effect = f"diverged: {better.n_diverged} / {worse.n_diverged} of {len(a)} repetitions"
         else:
-            ta, tb = run.config.target_for(comp.better), run.config.target_for(comp.worse)
-            ia, ib = episodes_to_target(better, ta), episodes_to_target(worse, tb)
+            if comp.metric == "success":  # running mean of success_window rollouts
+                name = next(iter(run.config.success))
+                ta, tb = (run.config.success_threshold(name, k) for k in (comp.better, comp.worse))
+                window = run.config.success_window
+                ia, ib = episodes_to_success(better, ta, window), episodes_to_success(worse, tb, window)
+            else:
+                ta, tb = run.config.target_for(comp.better), run.config.target_for(comp.worse)
+                ia, ib = episodes_to_target(better, ta), episodes_to_target(worse, tb)
             a, b = -ia, -ib  # fewer rollouts is better
             reach = _fmt(ta) if ta == tb else f"{_fmt(ta)} / {_fmt(tb)}"
+            if comp.metric == "success":
+                reach = f"a running mean of {run.config.success_window} at {reach}"
             shown = f"rollouts to {reach}, median: {_fmt(np.median(ia))} / {_fmt(np.median(ib))}".replace("n/a", "never")
             if np.isfinite(np.median(ia)) and np.isfinite(np.median(ib)):
                 effect = f"{_fmt(np.median(ib) / np.median(ia))}x fewer rollouts"

@@ -327,6 +327,11 @@ class BipedStanding:
         pushes = np.concatenate([self.push_sequences(np.random.default_rng(int(s)), 1) for s in seeds])
         return self._greedy_returns(thetas, pushes)
 
+    def baselines(self) -> dict:
+        """Hand-made policies the final-policy test scores beside the learners': ``theta = 0``, the
+        constant standing posture (the learners' start)."""
+        return {"constant standing posture (theta = 0)": np.zeros(self.dim)}
+
     def successes(self, thetas) -> np.ndarray:
         """Fraction ``(N,)`` of the ``N_TEST`` test push sequences (``test_pushes``) through which the
         deterministic controller of each row of ``thetas (N, dim)`` keeps standing (module docstring)."""

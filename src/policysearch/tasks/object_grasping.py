@@ -330,6 +330,11 @@ class ObjectGrasping:
         check_seeds(seeds, len(thetas))
         return self._greedy_returns(thetas)
 
+    def baselines(self) -> dict:
+        """Hand-made policies the final-policy test scores beside the learners': ``theta = 0``, the
+        holding the start pose (the learners' start)."""
+        return {"holding the start pose (theta = 0)": np.zeros(self.dim)}
+
     def successes(self, thetas) -> np.ndarray:
         """``(N,)``: 1.0 where the deterministic controller of the row of ``thetas (N, dim)`` holds the
         object lifted at the episode's end (the one test episode), else 0.0."""
