@@ -196,3 +196,26 @@ def test_a_run_without_a_finished_iteration_is_refused(tmp_path, capsys):
     assert main(["render", str(run_dir)]) == 2
     assert "no finished iteration yet" in one_line_error(capsys)
     assert not (run_dir / "videos").exists()
+
+
+@pytest.mark.parametrize("env_id", ["policysearch/BallBouncing-v0", "policysearch/BallCatching-v0",
+                                    "policysearch/BipedStanding-v0", "policysearch/ObjectGrasping-v0"])
+def test_the_mujoco_environments_render_what_they_simulate(env_id):
+    import gymnasium
+
+    env = gymnasium.make(env_id, render_mode="rgb_array")
+    try:
+        env.reset(seed=0)
+        first = env.render()
+        assert first.shape == (480, 640, 3) and first.dtype == np.uint8 and first.std() > 5  # a scene, not a blank
+        for _ in range(3):  # the state moves on: the picture changes (gravity, the ball, the servos)
+            _, _, terminated, truncated, _ = env.step(env.action_space.high)
+            if terminated or truncated:
+                break
+        assert np.abs(env.render().astype(int) - first).sum() > 0
+    finally:
+        env.close()
+    assert env.unwrapped._renderer is None  # close released the offscreen context
+    plain = gymnasium.make(env_id)
+    plain.reset(seed=0)
+    assert plain.render() is None  # no render_mode: nothing drawn

@@ -10,11 +10,12 @@ import gymnasium
 import numpy as np
 
 from policysearch.tasks.ball_bouncing_steps import BallBouncingHits
+from policysearch.tasks.mujoco_core import OffscreenRendering
 
 ENV_ID = "policysearch/BallBouncing-v0"
 
 
-class BallBouncingEnv(gymnasium.Env):
+class BallBouncingEnv(OffscreenRendering, gymnasium.Env):
     """Observation: the ball at its apex, position - TARGET (m) and velocity (m/s), ``(6,)``.
     Action: the change of the hitting movement from the designed hit (``BallBouncingHits``):
     DMP weights in rad, then the duration in s, ``(action_dim,)``, clipped to the action space
@@ -61,16 +62,6 @@ class BallBouncingEnv(gymnasium.Env):
         self._done = terminated or truncated
         return self._obs(), float(reward[0]), terminated, truncated, {"hits": self._hits, "state": self._state.copy()}
 
-    def render(self):
-        if self.render_mode != "rgb_array" or self._state is None:
-            return None
-        if self._renderer is None:
-            from policysearch.tasks.mujoco_core import FrameRenderer
-
-            self._renderer = FrameRenderer(self.task.model_path, 640, 480, "side")
-        return self._renderer.frame(self._state)
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+    @property
+    def rendered_model(self):
+        return self.task.model_path

@@ -10,11 +10,12 @@ import gymnasium
 import numpy as np
 
 from policysearch.tasks.ball_catching import ACTION_DIM, HOLD_RADIUS, N_CONTROL, OBSERVATION_DIM, BallCatching
+from policysearch.tasks.mujoco_core import OffscreenRendering
 
 ENV_ID = "policysearch/BallCatching-v0"
 
 
-class BallCatchingEnv(gymnasium.Env):
+class BallCatchingEnv(OffscreenRendering, gymnasium.Env):
     """Observation ``(15,)`` and action ``(4,)`` as ``BallCatching`` (arm torques in [-1, 1], the
     grip fraction in [0, 1]; actions outside are clipped as the task clips them). Reward per step:
     ``-min(||ball - palm||, 3)`` m, or ``-3`` times the steps left when the ball touches the floor,
@@ -64,17 +65,3 @@ class BallCatchingEnv(gymnasium.Env):
         caught = truncated and float(self.task.ball_distance(states)[0]) <= HOLD_RADIUS
         info = {"state": self._state.copy(), "caught": caught, "unstable": bool(blown[0])}
         return self.task.observe(states)[0], float(reward[0]), floor, truncated, info
-
-    def render(self):
-        if self.render_mode != "rgb_array" or self._state is None:
-            return None
-        if self._renderer is None:
-            from policysearch.tasks.mujoco_core import FrameRenderer
-
-            self._renderer = FrameRenderer(self.task.sim.model_path, 640, 480, "side")
-        return self._renderer.frame(self._state)
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None

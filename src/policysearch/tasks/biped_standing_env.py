@@ -11,11 +11,12 @@ import numpy as np
 
 from policysearch.tasks.biped_standing import (ACTION_DIM, N_CONTROL, N_PUSHES, OBSERVATION_DIM, SUCCESS_FRACTION,
                                                BipedStanding)
+from policysearch.tasks.mujoco_core import OffscreenRendering
 
 ENV_ID = "policysearch/BipedStanding-v0"
 
 
-class BipedStandingEnv(gymnasium.Env):
+class BipedStandingEnv(OffscreenRendering, gymnasium.Env):
     """Observation ``(41,)`` and action ``(11,)`` in [-1, 1] (clipped as the task clips them) as
     ``BipedStanding``. Reward per step: the head centre's height in m, capped at its upright height;
     the episode's rewards sum to ``N_CONTROL`` times the task's return. A fall (head below 1.2 m)
@@ -72,17 +73,3 @@ class BipedStandingEnv(gymnasium.Env):
         if self._done:
             info["success"] = truncated and head > SUCCESS_FRACTION * self.task.upright
         return self.task.observe(sensors)[0], float(reward[0]), fell, truncated, info
-
-    def render(self):
-        if self.render_mode != "rgb_array" or self._state is None:
-            return None
-        if self._renderer is None:
-            from policysearch.tasks.mujoco_core import FrameRenderer
-
-            self._renderer = FrameRenderer(self.task.sim.model_path, 640, 480, "side")
-        return self._renderer.frame(self._state)
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None

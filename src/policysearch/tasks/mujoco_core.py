@@ -286,6 +286,29 @@ class FrameRenderer:
         self.renderer.close()
 
 
+class OffscreenRendering:
+    """``render`` and ``close`` of the MuJoCo gymnasium environments: ``rgb_array`` frames (640 x 480,
+    camera "side") of ``self._state``, the env's full-physics state, drawn by one ``FrameRenderer``
+    made on first use. The env sets ``render_mode``, ``_state`` and ``_renderer = None``; the model
+    is ``self.task.sim``'s unless the env overrides ``rendered_model``."""
+
+    @property
+    def rendered_model(self):
+        return self.task.sim.model_path
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self._state is None:
+            return None
+        if self._renderer is None:
+            self._renderer = FrameRenderer(self.rendered_model, 640, 480, "side")
+        return self._renderer.frame(self._state)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
 def state_frames(model_path, states: np.ndarray, timestep: float, *, width: int, height: int, fps: float,
                  camera: str | int = -1):
     """Frames ``(height, width, 3)`` uint8 of a state trajectory ``(T, nstate)`` sampled every

@@ -10,11 +10,12 @@ import gymnasium
 import numpy as np
 
 from policysearch.tasks.object_grasping import ACTION_DIM, N_CONTROL, OBSERVATION_DIM, ObjectGrasping
+from policysearch.tasks.mujoco_core import OffscreenRendering
 
 ENV_ID = "policysearch/ObjectGrasping-v0"
 
 
-class ObjectGraspingEnv(gymnasium.Env):
+class ObjectGraspingEnv(OffscreenRendering, gymnasium.Env):
     """Observation ``(35,)`` and action ``(7,)`` (arm servo targets in [-1, 1]; actions outside are
     clipped as the task clips them) as ``ObjectGrasping``. Reward per step: the task's per-step
     reward times ``N_CONTROL``, so an episode's rewards sum to ``N_CONTROL`` times the task's return.
@@ -60,17 +61,3 @@ class ObjectGraspingEnv(gymnasium.Env):
         info = {"state": self._state.copy(), "latched": bool(self.task.latched(states)[0]), "success": success,
                 "unstable": terminated}
         return self.task.observe(sensors)[0], float(reward[0]) * N_CONTROL, terminated, truncated, info
-
-    def render(self):
-        if self.render_mode != "rgb_array" or self._state is None:
-            return None
-        if self._renderer is None:
-            from policysearch.tasks.mujoco_core import FrameRenderer
-
-            self._renderer = FrameRenderer(self.task.sim.model_path, 640, 480, "side")
-        return self._renderer.frame(self._state)
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
