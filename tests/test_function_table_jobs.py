@@ -88,8 +88,9 @@ def test_a_diverging_table_job_counts_as_never_reaching_the_target_even_with_on_
 
 def test_table_jobs_share_the_loop_but_not_metrics_csv_nor_their_stop_rule(tmp_path):
     # an ordinary setting on the table's own task (sphere, d = 2), evaluated in the same batches
+    # (stop_rules off: CMA-ES's own tolfun would end it at iteration 85, f ~ 1e-12)
     curve = Setting(key="sphere-cmaes", task="sphere", task_options={"dim": 2}, optimizer="cmaes", initial_mean=1.0,
-                    initial_std=1.0, iterations=150, repetitions=2)
+                    initial_std=1.0, iterations=150, repetitions=2, optimizer_options={"stop_rules": False})
     alone = run(ExperimentConfig(name="x", settings=(curve,)), tmp_path / "alone", show_progress=False)
     table_only = run(ExperimentConfig(name="x", settings=(), function_table=TABLE), tmp_path / "table", show_progress=False)
     both = run(ExperimentConfig(name="x", settings=(curve,), function_table=TABLE), tmp_path / "both", show_progress=False)

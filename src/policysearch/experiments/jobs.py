@@ -8,9 +8,10 @@ repetition, iteration, sample index). Step-based jobs (the ``StepLearner`` proto
 ``ask(rng) -> policy``, ``tell(episodes)``) run their episodes on the task in whichever process
 advances them. Which protocol a job follows is its optimizer's ``family`` in the registry.
 
-A job ends at its setting's ``iterations``, at its rollout budget ``episodes``, or, with a stop
+A job ends at its setting's ``iterations``, at its rollout budget ``episodes``, with a stop
 rule ``stop_below``, at the first iteration whose best sample has ``-return < stop_below``
-(checked before ``tell``: that iteration's samples count, its update is not made). The
+(checked before ``tell``: that iteration's samples count, its update is not made), or when its
+optimizer says it stopped (CMA-ES's stopping rules: ``optimizer_stop``, checked after ``tell``). The
 function table's cells are such settings (``run_settings``): one kind of work for the runner.
 """
 
@@ -89,9 +90,18 @@ def new_job(settings, index: int, rep: int) -> Job:
     return job
 
 
+def optimizer_stop(optimizer) -> dict:
+    """The stopping rules that ended the optimizer's search (CMA-ES's ``stop()``, as pycma's),
+    ``{}`` while it goes on or for an optimizer without such rules."""
+    stop = getattr(optimizer, "stop", None)
+    return stop() if callable(stop) else {}
+
+
 def mark_done(job: Job, setting: Setting) -> None:
     budget = setting.episodes if setting.episodes is not None else np.inf
     if job.reached_at >= 0 or job.iteration >= setting.iterations or job.episodes >= budget:
+        job.done = True
+    elif optimizer_stop(job.optimizer):  # like the end of the budget: the repetition ends here
         job.done = True
 
 

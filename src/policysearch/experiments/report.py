@@ -18,6 +18,7 @@ from policysearch.experiments.results import (
     finished_repetitions,
     iterations_recorded,
     last_value,
+    stop_lines,
 )
 from policysearch.experiments.rundir import atomic_write
 
@@ -367,6 +368,7 @@ def summary_markdown(run) -> str:
             "",
             *_settings_table(run),
         ]
+        lines += stop_lines(run)  # why CMA-ES repetitions ended (results.stop_lines)
     if cfg.comparisons:
         lines += [
             "",

@@ -12,7 +12,7 @@ import numpy as np
 
 from policysearch.errors import PolicySearchError
 from policysearch.experiments.config import ExperimentConfig, Setting, load_config
-from policysearch.experiments.jobs import Job
+from policysearch.experiments.jobs import Job, optimizer_stop
 from policysearch.experiments.journal import METRIC_COLUMNS, STATE_FILE, read_state, restore_jobs
 from policysearch.experiments.rundir import read_task_warnings
 
@@ -28,6 +28,10 @@ class SettingResult:
     mean_std: np.ndarray  # mean exploration std after the iteration's update
     diverged_at: np.ndarray  # (R,) iteration index of divergence, -1 if none
     final_means: list = field(default_factory=list)  # (R,) final search-distribution means
+    # (R,) why each repetition ended, for optimizers with stopping rules (CMA-ES): the rules that
+    # stopped it ("tolfun", "tolx+noeffectcoord", ...), else "budget", "target", "diverged" or
+    # "unfinished"; None for other optimizers or without a checkpoint
+    stop_reasons: list | None = None
 
     @property
     def n_diverged(self) -> int:
@@ -78,15 +82,31 @@ def result_from_disk(run_dir: Path, config: ExperimentConfig, jobs: list[Job] | 
         for r in mine:
             for column, values in arrays.items():
                 values[int(r["repetition"]), int(r["iteration"])] = float(r[column])
-        diverged_at, finals = np.full(setting.repetitions, -1), []
+        diverged_at, finals, reasons = np.full(setting.repetitions, -1), [], None
         for job in sorted((j for j in jobs or [] if j.setting_index == index), key=lambda j: j.repetition):
             diverged_at[job.repetition] = job.diverged_at
             finals.append(np.asarray(job.optimizer.mean, dtype=float).copy())
+            if callable(getattr(job.optimizer, "stop", None)):
+                reasons = reasons or ["unfinished"] * setting.repetitions
+                reasons[job.repetition] = _stop_reason(job)
         results[setting.key] = SettingResult(
-            setting, arrays["episodes"], arrays["mean_return"], arrays["max_return"], arrays["mean_std"], diverged_at, finals
+            setting, arrays["episodes"], arrays["mean_return"], arrays["max_return"], arrays["mean_std"], diverged_at, finals,
+            reasons,
         )
     table = (run_dir / "function_table.md").read_text() if (run_dir / "function_table.md").exists() else None
     return RunResult(run_dir, config, results, function_table=table, task_warnings=read_task_warnings(run_dir))
+
+
+def _stop_reason(job: Job) -> str:
+    """Why a job ended: its optimizer's stopping rules (joined by "+"), else the runner's reason."""
+    rules = optimizer_stop(job.optimizer)
+    if rules:
+        return "+".join(rules)
+    if job.diverged_at >= 0:
+        return "diverged"
+    if job.reached_at >= 0:
+        return "target"
+    return "budget" if job.done else "unfinished"
 
 
 def load_run(run_dir: str | Path) -> RunResult:
@@ -126,9 +146,11 @@ def final_or_worst(res) -> np.ndarray:
 
 def finished_repetitions(res) -> np.ndarray:
     """Per repetition: did it reach its setting's iterations, rollout budget or ``stop_below``
-    target (its last iteration's best sample below it), or diverge?"""
+    target (its last iteration's best sample below it), stop by its optimizer's rules, or diverge?"""
     s, counts = res.setting, iterations_recorded(res)
     done = counts >= s.iterations
+    if getattr(res, "stop_reasons", None) is not None:
+        done |= np.array([r != "unfinished" for r in res.stop_reasons])
     if s.episodes is not None:
         done |= last_value(res.episodes, counts) >= s.episodes
     if s.stop_below is not None:
@@ -143,3 +165,24 @@ def returns_with_divergence(res) -> np.ndarray:
         if at >= 0:
             values[rep, min(int(at), values.shape[1]):] = -np.inf
     return values
+
+
+def stop_lines(run) -> list[str]:
+    """Why the repetitions of each setting whose optimizer has stopping rules (CMA-ES) ended:
+    "stopped: tolfun 3/10, budget 7/10"; nothing for other optimizers."""
+    lines = []
+    for key, res in run.results.items():
+        reasons = getattr(res, "stop_reasons", None)
+        if reasons is None:
+            continue
+        counts: dict[str, int] = {}
+        for reason in reasons:
+            counts[reason] = counts.get(reason, 0) + 1
+        parts = ", ".join(f"{reason} {n}/{len(reasons)}" for reason, n in sorted(counts.items(), key=lambda kv: -kv[1]))
+        lines.append(f"- `{key}` stopped: {parts}")
+    if not lines:
+        return []
+    return ["", "Why repetitions ended, for optimizers with stopping rules (CMA-ES: pycma's rules, e.g. *tolfun*: "
+            "the recent best and the last iteration's returns all lie within 1e-11; *tolx*: the search std fell "
+            "below 1e-11 of the initial one; see `policysearch.search.cmaes`). *budget*: the setting's iterations "
+            "or rollouts ran out; *target*: its stop_below was reached.", "", *lines]

@@ -20,6 +20,9 @@ Per generation, with ``C = B diag(D^2) B^T``:
 
 ``B`` and ``D`` are refreshed lazily (see ``eigen_interval``), as the tutorial suggests, so
 sampling and ``C^{-1/2}`` may use a decomposition a few generations old.
+
+Stopping rules ([Han16] Appendix B.3, pycma's) and IPOP/BIPOP restarts inside ask/tell live in
+``policysearch.search.cmaes_restarts`` (``CMAES.stop()``, config fields ``tol*``, ``restarts``).
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from policysearch.search.base import (
     restore_progress,
     saved_state,
 )
+from policysearch.search.cmaes_restarts import StoppingAndRestarts, check_stopping_config
 
 # Eigenvalues of C below this fraction of the largest are round-off (eigh is accurate to about
 # eps * |C|); they are raised to it so that C stays positive definite.
@@ -71,8 +75,22 @@ class CMAESConfig:
     eigen_interval: int | None = None  # tutorial: decompose C every max(1, floor(1/(10 n (c_1 + c_mu)))) generations
     nonfinite: str = "raise"  # or "penalty": NaN/inf returns replaced (see search.base)
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
+    # Stopping rules (module docstring; pycma's defaults); a tolerance of 0 turns its rule off.
+    stop_rules: bool = True  # False: no rule but max_evaluations (the optimizer never stops by itself)
+    tolfun: float = 1e-11
+    tolfunhist: float = 1e-12
+    tolx: float = 1e-11  # relative to sigma0 ([Han16] B.3: TolX is a multiple of sigma0)
+    tolstagnation: int | None = None  # generations; None: 100 + 100 n^1.5 / lambda (pycma)
+    tolconditioncov: float = 1e14
+    noeffect: bool = True  # the noeffectaxis and noeffectcoord rules
+    max_evaluations: int | None = None  # over all restarts; None: no limit
+    # Restarts inside ask/tell (module docstring): None, "ipop" or "bipop".
+    restarts: str | None = None
+    max_restarts: int = 9  # IPOP's restarts, BIPOP's large-population ones (cma.fmin's maxrestarts)
+    restart_box: tuple | None = None  # (low, high): each restart's mean uniform in [low, high]^n; None: initial mean
 
     def __post_init__(self) -> None:
+        check_stopping_config(self)
         check_int("population_size", self.population_size, 2, allow_none=True)
         check_int("mu", self.mu, 1, allow_none=True)
         check_int("eigen_interval", self.eigen_interval, 1, allow_none=True)
@@ -91,7 +109,7 @@ class CMAESConfig:
         check_nonfinite_policy(self.nonfinite, self.penalty)
 
 
-class CMAES:
+class CMAES(StoppingAndRestarts):
     """Ask/tell CMA-ES; maximises returns.
 
     Args:
@@ -100,6 +118,11 @@ class CMAES:
             ``(n,)`` gives ``sigma0`` = its geometric mean and ``C = diag((std / sigma0)^2)``,
             so the initial covariance is ``sigma0^2 C = diag(std^2)`` with ``det C = 1``.
         config: hyperparameters (``CMAESConfig``); keyword overrides are accepted too.
+
+    ``stop()`` gives the stopping rules that ended the search (module docstring), ``{}`` while it
+    goes on; ``runs`` lists the runs a restart strategy ended (population size, generations,
+    evaluations, stop), ``evaluations`` counts every told sample. ``iteration`` and
+    ``population_size`` are those of the current run.
     """
 
     def __init__(self, mean, std, config: CMAESConfig | None = None, **overrides) -> None:
@@ -107,12 +130,43 @@ class CMAES:
         m, std_vector = check_mean_std(mean, std)
         scalar_std = np.ndim(std) == 0  # a scalar gives C = I exactly (no geometric-mean round trip)
         n = self.dim = m.shape[0]
+        lam = cfg.population_size or 4 + int(math.floor(3 * math.log(n)))  # eq. 48
+        self._set_population(lam, cfg.mu or lam // 2)
 
-        # Table 1 (eq. 48-58); negative weights unless config.active is False (classic CMA-ES).
-        lam = self.population_size = cfg.population_size or 4 + int(math.floor(3 * math.log(n)))
-        mu = self.mu = cfg.mu or lam // 2
+        # Dynamic state (tutorial "Initialization").
+        self._mean = m
+        if scalar_std:
+            self.sigma = float(std_vector[0])
+            self.C = np.eye(n)
+        else:
+            self.sigma = float(np.exp(np.mean(np.log(std_vector))))
+            self.C = np.diag((std_vector / self.sigma) ** 2)
+        self.p_sigma = np.zeros(n)
+        self.p_c = np.zeros(n)
+        self.B = np.eye(n)
+        self.D = np.sqrt(np.diag(self.C)).copy()  # C is diagonal here: B = I, D = sqrt(diag C)
+        self.eigen_iteration = 0  # generation at which B, D were last computed from C
+        self.iteration = 0
+        self._asked: np.ndarray | None = None
+        # What every restart starts from, and the bookkeeping of the stopping rules and restarts.
+        self.x0, self.sigma0, self.C0 = m.copy(), self.sigma, self.C.copy()
+        self.population_size0 = lam
+        self.evaluations = 0  # over all runs
+        self.runs: list[dict] = []  # runs ended by a stopping rule and followed by a restart
+        self._stop: dict = {}
+        self._restart_pending = False
+        self._bipop = {"small_evaluations": 0, "large_evaluations": 0, "large_runs": 0, "regime": "small",
+                       "max_iterations": None}  # the first run counts as small (cma.fmin)
+        self._new_run_history()
+
+    def _set_population(self, lam: int, mu: int) -> None:
+        """Table 1 (eq. 48-58) for ``lambda`` samples and ``mu`` parents; negative weights unless
+        config.active is False (classic CMA-ES)."""
+        cfg, n = self.config, self.dim
+        self.population_size = lam
         if mu > lam // 2:  # beyond floor(lambda/2) the weights ln((lambda+1)/2) - ln i are <= 0
             raise ValueError(f"mu must be <= population_size // 2 = {lam // 2}, got {mu}")
+        self.mu = mu
         raw = math.log((lam + 1) / 2) - np.log(np.arange(1, lam + 1))  # w'_i, eq. 49
         positive = raw[:mu] / raw[:mu].sum()
         self.mu_eff = mu_eff = float(1.0 / np.sum(positive**2))  # eq. 50 (positive weights sum to 1)
@@ -146,22 +200,10 @@ class CMAES:
         rate = self.c_1 + self.c_mu  # C changes by about this fraction per generation
         self.eigen_interval = cfg.eigen_interval or (max(1, int(1 / (10 * n * rate))) if rate > 0 else 1)
         self.chi_n = math.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n**2))  # E|N(0,I)|, the tutorial's approximation
-
-        # Dynamic state (tutorial "Initialization").
-        self._mean = m
-        if scalar_std:
-            self.sigma = float(std_vector[0])
-            self.C = np.eye(n)
-        else:
-            self.sigma = float(np.exp(np.mean(np.log(std_vector))))
-            self.C = np.diag((std_vector / self.sigma) ** 2)
-        self.p_sigma = np.zeros(n)
-        self.p_c = np.zeros(n)
-        self.B = np.eye(n)
-        self.D = np.sqrt(np.diag(self.C)).copy()  # C is diagonal here: B = I, D = sqrt(diag C)
-        self.eigen_iteration = 0  # generation at which B, D were last computed from C
-        self.iteration = 0
-        self._asked: np.ndarray | None = None
+        # pycma's defaults that depend on lambda: the length of the recent-best history and tolstagnation
+        self.history_length = int(10 + 30 * n / lam)
+        self.stagnation_generations = (cfg.tolstagnation if cfg.tolstagnation is not None
+                                       else int(100 + 100 * n**1.5 / lam))
 
     @property
     def mean(self) -> np.ndarray:
@@ -179,7 +221,10 @@ class CMAES:
         return self.sigma * np.sqrt(np.diag(self.C))
 
     def ask(self, rng: np.random.Generator) -> np.ndarray:
-        """Draw ``(population_size, n)`` samples ``x_k = m + sigma B D z_k`` (eq. 38-40)."""
+        """Draw ``(population_size, n)`` samples ``x_k = m + sigma B D z_k`` (eq. 38-40); a pending
+        restart first starts the next run, drawing from ``rng`` too (BIPOP's U, the box start)."""
+        if self._restart_pending:
+            self._restart(rng)
         z = rng.standard_normal((self.population_size, self.dim))
         y = (z * self.D) @ self.B.T
         with np.errstate(over="ignore", invalid="ignore"):
@@ -229,6 +274,7 @@ class CMAES:
         self._asked = None
         if self.iteration - self.eigen_iteration >= self.eigen_interval:
             self._decompose()
+        self._after_generation(-returns, int(order[0]))
 
     def _decompose(self) -> None:
         """``C = B diag(D^2) B^T``; eigenvalues below ``EIGENVALUE_FLOOR * max`` are raised (keeps C PD)."""
@@ -245,15 +291,38 @@ class CMAES:
         return saved_state(
             self, mean=self._mean, sigma=self.sigma, C=self.C, p_sigma=self.p_sigma, p_c=self.p_c, B=self.B, D=self.D,
             eigen_iteration=self.eigen_iteration, asked=self._asked,
+            population_size=self.population_size, x0=self.x0, sigma0=self.sigma0, C0=self.C0,
+            population_size0=self.population_size0, evaluations=self.evaluations, run_evaluations=self.run_evaluations,
+            recent_best=list(self._recent_best), best_sampled=np.array(self._best_sampled),
+            median_sampled=np.array(self._median_sampled), best_f=self._best_f, best_at=self._best_at,
+            stop=dict(self._stop), restart_pending=self._restart_pending, runs=[dict(r) for r in self.runs],
+            bipop=dict(self._bipop),
         )
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "CMAES":
+        """The optimizer ``state_dict()`` saved; a state of older code (no stopping-rule history)
+        restarts its histories empty and takes the saved sigma as sigma0."""
         mean = np.array(state["mean"], dtype=float)
         opt = cls(mean, 1.0, CMAESConfig(**state["config"]))
+        lam = int(state.get("population_size", opt.population_size))
+        if lam != opt.population_size:  # a restart changed it
+            opt._set_population(lam, lam // 2)
         opt.sigma = float(state["sigma"])
         for key in ("C", "p_sigma", "p_c", "B", "D"):
             setattr(opt, key, np.array(state[key], dtype=float))
         opt.eigen_iteration = int(state["eigen_iteration"])
         restore_progress(opt, state, "asked")
+        if "x0" not in state:
+            opt.x0, opt.sigma0, opt.C0 = mean.copy(), opt.sigma, opt.C.copy()
+            return opt
+        opt.x0, opt.sigma0, opt.C0 = np.array(state["x0"], dtype=float), float(state["sigma0"]), np.array(state["C0"], dtype=float)
+        opt.population_size0 = int(state["population_size0"])
+        opt.evaluations, opt.run_evaluations = int(state["evaluations"]), int(state["run_evaluations"])
+        opt._recent_best = [float(v) for v in state["recent_best"]]
+        opt._best_sampled = [float(v) for v in np.asarray(state["best_sampled"], dtype=float)]
+        opt._median_sampled = [float(v) for v in np.asarray(state["median_sampled"], dtype=float)]
+        opt._best_f, opt._best_at = float(state["best_f"]), int(state["best_at"])
+        opt._stop, opt._restart_pending = dict(state["stop"]), bool(state["restart_pending"])
+        opt.runs, opt._bipop = [dict(r) for r in state["runs"]], dict(state["bipop"])
         return opt
