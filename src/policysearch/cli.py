@@ -252,7 +252,8 @@ def _list() -> None:
     print("presets:      " + ", ".join(preset_names()))
     print("tasks:        " + ", ".join(TASKS))
     print("optimizers:   " + ", ".join(OPTIMIZERS))
-    print("step-based:   " + ", ".join(STEP_LEARNERS) + " (step tasks: cart-pole, ball-bouncing-hits, ball-catching; --exploration-std S, "
+    print("step-based:   " + ", ".join(STEP_LEARNERS) + " (step tasks: cart-pole, ball-bouncing-hits, ball-catching, biped-standing, object-grasping; "
+          "--exploration-std S, "
           "--option exploration=" + "|".join(EXPLORERS) + ")")
 
 
