@@ -93,7 +93,7 @@ def test_config_validation_messages(tmp_path):
     with pytest.raises(ValueError, match="list of 10 numbers"):
         run(small(initial_mean=[0.0, 1.0]), tmp_path / "out", show_progress=False)
     assert not (tmp_path / "out").exists()  # bad settings fail before anything is written
-    with pytest.raises(ValueError, match="unknown preset 'hw6'; did you mean 'hw5'\? available: ball-bouncing, ball-catching, hw5"):
+    with pytest.raises(ValueError, match=r"unknown preset 'hw6'; did you mean 'hw5'\? available: ball-bouncing, ball-catching, hw5"):
         load_preset("hw6")
 
 
