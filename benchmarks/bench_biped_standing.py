@@ -55,7 +55,7 @@ def main() -> None:
 
     theta = np.random.default_rng(0).normal(0.0, 0.005, task.dim)  # small weights: stands for the whole episode
     quiet = np.zeros((n, N_PUSHES, 2))
-    greedy, _ = task._greedy(np.repeat(theta[None], n, axis=0))
+    greedy, _ = task.controller.greedy(np.repeat(theta[None], n, axis=0))
 
     def explorative():
         policy = StochasticPolicy(task.controller, theta, GaussianActionNoise(11, 0.005), n, np.random.default_rng(1))

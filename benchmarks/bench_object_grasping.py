@@ -61,7 +61,7 @@ def main() -> None:
         return a
 
     def greedy():
-        policy, _ = task._greedy(thetas)
+        policy, _ = task.controller.greedy(thetas)
         return task.simulate(policy, n, record=False)
 
     in_rollout = [0.0]
@@ -93,7 +93,7 @@ def main() -> None:
         return best
 
     measured = []
-    for label, fn, policy in (("Jordan controller, random theta (evaluate)", greedy, task._greedy(thetas)[0]),
+    for label, fn, policy in (("Jordan controller, random theta (evaluate)", greedy, task.controller.greedy(thetas)[0]),
                               ("scripted grasp and lift", lambda: task.simulate(scripted, n, record=False), scripted)):
         seconds = best_time(fn, args.repeats)
         task.sim.rollout, in_rollout[0] = timed_rollout, 0.0

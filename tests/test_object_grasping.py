@@ -102,7 +102,7 @@ def test_reflex_closes_exactly_within_radius(task):
 def test_rewards_recomputed_from_the_recorded_states(task):
     rng = np.random.default_rng(1)
     thetas = rng.normal(0.0, 0.3, (4, task.dim))
-    policy, _ = task._greedy(np.vstack([thetas]))
+    policy, _ = task.controller.greedy(np.vstack([thetas]))
     episodes = task.simulate(policy, 4)
     lifted = task.run(scripted(), 1)
     push = 2.0 * A_GRASP

@@ -58,6 +58,27 @@ class JordanController:
         y = self._layers(params, obs, state)[0]
         return y, y
 
+    def greedy(self, params):
+        """The deterministic controller of each row of ``params (N, P)`` as a task's policy
+        ``policy(obs (N, I), t) -> (N, O)``, its fed-back output carried from step to step and reset
+        at ``t = 0``; and the rows ``(N,)`` whose output overflowed to NaN (huge weights: ``inf -
+        inf``), flagged there and acted on (and fed back) as 0, for the task to score -inf."""
+        params = np.asarray(params, dtype=float)
+        overflowed = np.zeros(len(params), dtype=bool)
+        memory = [self.initial_state(len(params))]
+
+        def policy(obs, t):
+            if t == 0:
+                memory[0] = self.initial_state(len(params))
+            with np.errstate(over="ignore", invalid="ignore"):
+                out, _ = self.step(params, obs, memory[0])
+            nan = np.isnan(out)
+            overflowed[nan.any(axis=1)] = True
+            memory[0] = out = np.where(nan, 0.0, out)
+            return out
+
+        return policy, overflowed
+
     def sequence(self, params, observations) -> np.ndarray:
         """Outputs ``(N, T, O)`` over whole episodes of ``observations (N, T, I)``."""
         obs = np.asarray(observations, dtype=float)

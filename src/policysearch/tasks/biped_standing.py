@@ -286,30 +286,9 @@ class BipedStanding:
             raise ValueError(f"pushes must have shape ({n_episodes}, {N_PUSHES}, 2), got {pushes.shape}")
         return self.simulate(policy, pushes)
 
-    def _greedy(self, thetas: np.ndarray) -> tuple[Callable, np.ndarray]:
-        """The deterministic Jordan controller of each row as a policy (its fed-back output carried
-        from step to step, reset at ``t = 0``), and the rows ``(N,)`` whose output overflowed to NaN
-        (huge weights: ``inf - inf``), which it flags instead of acting on."""
-        controller, overflowed = self.controller, np.zeros(len(thetas), dtype=bool)
-        memory = [None]
-
-        def policy(obs, t):
-            if t == 0 or memory[0] is None:
-                memory[0] = controller.initial_state(len(obs))
-            with np.errstate(over="ignore", invalid="ignore"):
-                out, _ = controller.step(thetas, obs, memory[0])
-            nan = np.isnan(out)
-            if nan.any():
-                overflowed[nan.any(axis=1)] = True
-                out = np.where(nan, 0.0, out)
-            memory[0] = out
-            return out
-
-        return policy, overflowed
-
     def _greedy_returns(self, thetas: np.ndarray, pushes: np.ndarray) -> np.ndarray:
         """Returns ``(N,)`` of the deterministic controllers; -inf for a row whose output overflowed."""
-        policy, overflowed = self._greedy(thetas)
+        policy, overflowed = self.controller.greedy(thetas)
         returns = self.simulate(policy, pushes, record=False)
         return np.where(overflowed, -np.inf, returns)
 
@@ -338,7 +317,7 @@ class BipedStanding:
         thetas = as_batch("thetas", thetas, (self.dim,))
         k = len(self.test_pushes)
         rows = np.repeat(thetas, k, axis=0)
-        policy, overflowed = self._greedy(rows)
+        policy, overflowed = self.controller.greedy(rows)
         episodes = self.simulate(policy, np.tile(self.test_pushes, (len(thetas), 1, 1)))
         return np.where(overflowed, False, episodes.info["success"]).reshape(len(thetas), k).mean(axis=1)
 
@@ -348,7 +327,7 @@ class BipedStanding:
         (N_PUSHES, 2)`` (default: the first test sequence)."""
         theta = as_batch("theta", theta, (self.dim,))
         pushes = self.test_pushes[:1] if pushes is None else as_batch("pushes", pushes, (N_PUSHES, 2))
-        return self.simulate(self._greedy(theta)[0], pushes).info["states"][0]
+        return self.simulate(self.controller.greedy(theta)[0], pushes).info["states"][0]
 
     def frames(self, theta, *, width: int = 640, height: int = 480, fps: float = 30):
         """Video frames (uint8 ``(height, width, 3)``) of the first test push sequence, in real time."""

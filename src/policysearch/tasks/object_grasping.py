@@ -295,25 +295,8 @@ class ObjectGrasping:
         check_int("n_episodes", n_episodes, 1)
         return self.simulate(policy, n_episodes)
 
-    def _greedy(self, thetas: np.ndarray) -> tuple[Callable, np.ndarray]:
-        """The deterministic Jordan controller of each row as a policy (its fed-back output carried
-        from step to step), and the rows ``(N,)`` whose output overflowed to NaN, which it flags."""
-        controller, overflowed = self.controller, np.zeros(len(thetas), dtype=bool)
-        memory = [controller.initial_state(len(thetas))]
-
-        def policy(obs, t):
-            if t == 0:
-                memory[0] = controller.initial_state(len(thetas))
-            with np.errstate(over="ignore", invalid="ignore"):
-                out, memory[0] = controller.step(thetas, obs, memory[0])
-            overflowed[np.isnan(out).any(axis=1)] = True
-            memory[0] = np.nan_to_num(memory[0], nan=0.0)
-            return np.nan_to_num(out, nan=0.0)
-
-        return policy, overflowed
-
     def _greedy_returns(self, thetas: np.ndarray) -> np.ndarray:
-        policy, overflowed = self._greedy(thetas)
+        policy, overflowed = self.controller.greedy(thetas)
         returns = self.simulate(policy, len(thetas), record=False)
         return np.where(overflowed, -np.inf, returns)
 
@@ -339,7 +322,7 @@ class ObjectGrasping:
         """``(N,)``: 1.0 where the deterministic controller of the row of ``thetas (N, dim)`` holds the
         object lifted at the episode's end (the one test episode), else 0.0."""
         thetas = as_batch("thetas", thetas, (self.dim,))
-        policy, overflowed = self._greedy(thetas)
+        policy, overflowed = self.controller.greedy(thetas)
         episodes = self.simulate(policy, len(thetas))
         return np.where(overflowed, False, episodes.info["success"]).astype(float)
 
@@ -347,7 +330,7 @@ class ObjectGrasping:
     def episode_states(self, theta) -> np.ndarray:
         """States ``(101, nstate)`` of one deterministic episode of ``theta (dim,)``."""
         theta = as_batch("theta", theta, (self.dim,))
-        return self.simulate(self._greedy(theta)[0], 1).info["states"][0]
+        return self.simulate(self.controller.greedy(theta)[0], 1).info["states"][0]
 
     def frames(self, theta, *, width: int = 640, height: int = 480, fps: float = 30):
         """Video frames (uint8 ``(height, width, 3)``) of one episode, in real time (camera "side")."""
@@ -359,7 +342,7 @@ class ObjectGrasping:
         """``(time (101,) s, object height above the table (101,) m: its centre above its rest height, ylabel,
         note)`` of one deterministic episode (for trace figures)."""
         theta = as_batch("theta", theta, (self.dim,))
-        policy, _ = self._greedy(theta)
+        policy, _ = self.controller.greedy(theta)
         episodes = self.simulate(policy, 1)
         time = np.arange(N_CONTROL + 1) * SUBSTEPS * self.sim.timestep
         height = self.lift(episodes.info["sensors"][0])
