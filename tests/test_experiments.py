@@ -33,6 +33,15 @@ def test_mean_ci_matches_student_t():
     assert mean_ci(values)[2][0] == 3 and mean_ci(values)[0][0] == pytest.approx(values[:3, 0].mean())
 
 
+def test_mean_ci_quantiles_are_scipy_stats_bit_for_bit():
+    # stats.py takes t quantiles from scipy.special (a faster import): the bands must not move
+    values = np.random.default_rng(2).normal(0.0, 1.0, size=(25, 3))
+    for n in (2, 3, 7, 25):
+        _, half, _ = mean_ci(values[:n])
+        var = ((values[:n] - values[:n].mean(axis=0)) ** 2).sum(axis=0) / (n - 1)
+        assert np.array_equal(half, stats.t.ppf(0.975, n - 1) * np.sqrt(var / n))
+
+
 def test_welch_difference_matches_scipy():
     rng = np.random.default_rng(1)
     a, b = rng.normal(1, 1, 12), rng.normal(0, 3, 9)

@@ -284,6 +284,16 @@ def test_figures_drawn_side_by_side_equal_those_drawn_in_turn(tmp_path):
     report.write_report(run, workers=2)
     assert {p.name: p.read_bytes() for p in run.figures} == serial
     assert sorted(serial) == ["a.png", "b.png", "overview.png"]
+    summary = run.summary_path.read_text()
+    from policysearch.experiments.figure_files import close_pool, warm_pool
+
+    pool = warm_pool(2)  # what a local run forks at its start; the overview and summary.md are made in it too
+    assert pool is not None
+    try:
+        report.write_report(run, pool=pool)
+    finally:
+        close_pool(pool)
+    assert {p.name: p.read_bytes() for p in run.figures} == serial and run.summary_path.read_text() == summary
 
 
 def test_overview_tiles_the_figures_under_a_title(tmp_path):

@@ -2,6 +2,7 @@
 headline numbers, checked against runs made here."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -232,3 +233,21 @@ def test_a_config_video_is_rendered_with_the_report(tmp_path):
     assert quick_version(replace(config, quick={"settings": ["slow"]})).video == {}
     with pytest.raises(ValueError, match="video must be"):
         replace(config, video={"setting": "medium"})
+
+
+def test_a_forked_child_does_not_keep_the_run_lock(tmp_path):
+    # the report's workers fork inside the lock; after a SIGKILL of the run they must not keep
+    # the directory busy (an immediate resume takes the lock)
+    read, write = os.pipe()
+    with locked_run_dir(tmp_path):
+        pid = os.fork()
+        if pid == 0:  # the child outlives the parent's hold of the lock
+            os.read(read, 1)
+            os._exit(0)
+    try:
+        with locked_run_dir(tmp_path):
+            taken = True
+    finally:
+        os.write(write, b"x")
+        os.waitpid(pid, 0)
+    assert taken

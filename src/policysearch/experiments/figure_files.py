@@ -10,13 +10,17 @@ s, six figures in seconds).
 
 A pool of our own forks (instant) when the process runs no other thread, and spawns otherwise
 (forking a process with threads can deadlock the child). A pool that breaks (a killed worker)
-leaves its unfinished items to this process.
+leaves its unfinished items to this process. A local run forks its pool at its start
+(``warm_pool``): the workers import matplotlib and scipy.stats at low priority while the run
+computes, and the overview and summary.md are made in them too, so the run's own process never
+imports the plotting stack (~1.5 s of a short run's critical path).
 """
 
 from __future__ import annotations
 
 import io
 import os
+import signal
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -29,6 +33,8 @@ from policysearch.experiments.results import best_repetition, final_returns
 
 SOLUTION = "solution"  # the item of the overview's spare panel
 VIDEO = "video"  # the item of the config's video: (setting key, which, repetition, theta)
+OVERVIEW = "overview"  # made from the figures' PNGs: (figures, panels, solution PNG or None)
+SUMMARY = "summary"  # summary.md's text, of a run whose figures are written
 
 
 def _draw(item: tuple):
@@ -39,6 +45,12 @@ def _draw(item: tuple):
         return render_solution(run)
     if kind == VIDEO:
         return _render_video(run, *figure)
+    if kind == OVERVIEW:
+        return overview_files(run, *figure, formats)
+    if kind == SUMMARY:
+        from policysearch.experiments.report import summary_markdown  # report imports this module
+
+        return summary_markdown(run)
     return render_figure(run, figure, formats)
 
 
@@ -72,10 +84,11 @@ def draw_items(run, figures, formats, with_solution: bool) -> list[tuple]:
 
 
 def draw_all(items: list[tuple], backend=None, workers: int | None = None,
-             done: Callable[[int, object], None] | None = None) -> list:
+             done: Callable[[int, object], None] | None = None, pool=None) -> list:
     """Each item's result, in item order. ``done(i, result)`` is called as item ``i`` finishes
-    (with a remote ``backend``: in order, once all have). ``workers``: the size of a pool of our
-    own (default: the machine's cores; 1 draws in this process)."""
+    (with a remote ``backend``: in order, once all have). ``pool``: a ``warm_pool`` to use (left
+    open); else ``workers`` sets the size of a pool of our own (default: the machine's cores; 1
+    draws in this process)."""
     done = done or (lambda i, result: None)
     if backend is not None and backend.workers > 1 and not isinstance(backend, LocalBackend):
         results = backend.map(_draw, items)
@@ -85,37 +98,85 @@ def draw_all(items: list[tuple], backend=None, workers: int | None = None,
     n = min(len(items), workers or os.cpu_count() or 1)
     results: list = [None] * len(items)
     pending = list(range(len(items)))
-    if n > 1:
-        pending = _in_pool(items, n, results, done)
+    if pool is not None or n > 1:
+        pending = _in_pool(items, n, results, done, pool)
     for i in pending:  # serial, or what a broken pool left
         results[i] = _draw(items[i])
         done(i, results[i])
     return results
 
 
-def _in_pool(items, n: int, results: list, done) -> list[int]:
-    """Items drawn by ``n`` processes into ``results``; returns the indices a broken pool left."""
+def _can_fork() -> bool:
+    import multiprocessing
+
+    return "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+
+
+def _warm_worker() -> None:
+    """A ``warm_pool`` worker's start: the report's imports, at low priority (the run computes
+    beside it); Ctrl-C is the run's to handle (it closes the pool)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        os.nice(10)
+    except OSError:  # a platform without it: merely slower
+        pass
+    _pyplot()
+    import scipy.stats  # noqa: F401  (summary.md's tests; the figures need only scipy.special)
+
+
+def warm_pool(n: int):
+    """A pool of ``n`` forked processes, started now, importing what the report draws with
+(~2 s: beside a run on one core, they use the others);
+    None where forking is unsafe (another thread runs) or unavailable, or for ``n < 2``
+    (``draw_all`` then makes its pool at report time). Close it with ``close_pool``."""
+    if n < 2 or not _can_fork():
+        return None
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork"), initializer=_warm_worker)
+    pool.submit(int)  # forks all n workers now (the fork context starts them at the first task)
+    return pool
+
+
+def close_pool(pool, wait: bool = True) -> None:
+    """Shut a ``warm_pool`` down; ``wait=False`` (an interrupted run) stops its workers at once."""
+    if pool is None:
+        return
+    if not wait:
+        for process in list(getattr(pool, "_processes", {}).values()):  # mid-import workers need not finish
+            process.terminate()
+    pool.shutdown(wait=wait, cancel_futures=True)
+
+
+def _in_pool(items, n: int, results: list, done, pool=None) -> list[int]:
+    """Items drawn by ``pool``, or by ``n`` processes of our own, into ``results``; returns the
+    indices a broken pool left."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    method = "fork" if "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1 else "spawn"
-    if method == "fork":  # what every item and this process's summary import, imported once for all of them
-        import importlib
+    own = pool is None
+    if own:
+        method = "fork" if _can_fork() else "spawn"
+        if method == "fork":  # what every item imports, imported once for all of them
+            import scipy.special  # noqa: F401
 
-        importlib.import_module("scipy.stats")
-        _pyplot()
+            _pyplot()
+        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(method))
     left = set(range(len(items)))
-    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(method)) as pool:
+    try:
         futures = {pool.submit(_draw, items[i]): i for i in range(len(items))}
-        try:
-            for future in as_completed(futures):
-                i = futures[future]
-                results[i] = future.result()
-                left.discard(i)
-                done(i, results[i])
-        except BrokenProcessPool:
-            pass
+        for future in as_completed(futures):
+            i = futures[future]
+            results[i] = future.result()
+            left.discard(i)
+            done(i, results[i])
+    except BrokenProcessPool:
+        pass
+    finally:
+        if own:
+            pool.shutdown(wait=True)
     return sorted(left)
 
 
@@ -123,12 +184,11 @@ def overview_files(run, figures: tuple[Figure, ...], panels: list[bytes], soluti
                    formats: tuple[str, ...] = ("png",)) -> dict[str, bytes]:
     """``{overview.<ext>: contents}``: the figures' PNGs (``panels``, in config order) three to a
     row, the learned solution's drawing in the first spare cell, under a title. Tiled from the
-    pictures already drawn, so the overview costs no second drawing of any figure."""
-    from matplotlib import image
+    pictures already drawn, so the overview costs no second drawing of any figure; in 8-bit RGBA
+    throughout, as the PNGs store it (no float conversions: a third of the time)."""
+    from PIL import Image
 
-    tiles = [image.imread(io.BytesIO(data), format="png") for data in panels]
-    if solution is not None:
-        tiles.append(image.imread(io.BytesIO(solution), format="png"))
+    tiles = [_rgba(data) for data in panels + ([solution] if solution is not None else [])]
     cols = min(3, len(tiles))
     width = max(t.shape[1] for t in tiles)
     rows = []
@@ -146,30 +206,43 @@ def overview_files(run, figures: tuple[Figure, ...], panels: list[bytes], soluti
     files = {}
     for ext in formats:
         buffer = io.BytesIO()
-        image.imsave(buffer, picture, format=ext, dpi=DPI)
+        if ext == "png":
+            Image.fromarray(picture, "RGBA").save(buffer, format="png", dpi=(DPI, DPI))
+        else:  # a vector format holds the picture as one image
+            from matplotlib import image
+
+            image.imsave(buffer, picture, format=ext, dpi=DPI)
         files[f"overview.{ext}"] = buffer.getvalue()
     return files
 
 
+def _rgba(png: bytes) -> np.ndarray:
+    """``(h, w, 4)`` uint8 pixels of a PNG."""
+    from PIL import Image
+
+    with Image.open(io.BytesIO(png)) as picture:
+        return np.asarray(picture.convert("RGBA"))
+
+
 def _blank(height: int, width: int) -> np.ndarray:
-    return np.ones((height, width, 4), dtype=np.float32)
+    return np.full((height, width, 4), 255, dtype=np.uint8)
 
 
 def _padded(tile: np.ndarray, height: int, width: int) -> np.ndarray:
-    """``tile (h, w, 3|4)`` in ``[0, 1]`` as the top of a white RGBA ``(height, width)`` cell, centred across."""
+    """``tile (h, w, 4)`` uint8 as the top of a white RGBA ``(height, width)`` cell, centred across."""
     cell = _blank(height, width)
     h, w = tile.shape[:2]
     left = (width - w) // 2
-    cell[:h, left : left + w, : tile.shape[2]] = tile
+    cell[:h, left : left + w] = tile
     return cell
 
 
 def _title_strip(title: str, width: int) -> np.ndarray:
-    """``(h, width, 4)`` RGBA picture of the overview's title, 0.3 in per line and 0.3 in margin."""
+    """``(h, width, 4)`` uint8 RGBA picture of the overview's title, 0.3 in per line and 0.3 in margin."""
     lines = title.count("\n") + 1
     fig = _pyplot().figure(figsize=(width / DPI, 0.3 + 0.3 * lines), dpi=DPI)
     fig.text(0.5, 0.5, title, ha="center", va="center", fontsize=12)
     fig.canvas.draw()
-    strip = np.asarray(fig.canvas.buffer_rgba(), dtype=np.float32) / 255.0
+    strip = np.array(fig.canvas.buffer_rgba(), dtype=np.uint8)
     _pyplot().close(fig)
     return _padded(strip[:, :width], strip.shape[0], width)

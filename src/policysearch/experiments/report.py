@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 
-from policysearch.experiments.figure_files import VIDEO, draw_all, draw_items, overview_files
+from policysearch.experiments.figure_files import OVERVIEW, SUMMARY, VIDEO, draw_all, draw_items
 from policysearch.experiments.figures import check_formats, default_figure
 from policysearch.experiments.final_test import final_test_baselines, final_test_csv, final_test_scores, final_test_table
 from policysearch.experiments.results import (
@@ -297,14 +297,15 @@ def summary_markdown(run) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(run, progress=None, formats=("png",), backend=None, workers: int | None = None) -> None:
+def write_report(run, progress=None, formats=("png",), backend=None, workers: int | None = None, pool=None) -> None:
     """Write every figure of the config (or one with all settings), the overview and summary.md.
 
     ``formats``: file types of each figure (``figures.FORMATS``; PNG always). The figures are drawn
-    side by side (``figure_files``): in ``backend``'s workers when it has a pool, else in up to
-    ``workers`` processes (default: the machine's cores; 1 draws in this process).
-    ``progress(done, total, name)``, if given, is called with done=0 before drawing and after
-    each figure's files and summary.md are written.
+    side by side (``figure_files``): in ``backend``'s workers when it has a pool, in ``pool`` (a
+    ``figure_files.warm_pool``) when given, else in up to ``workers`` processes (default: the
+    machine's cores; 1 draws in this process). The overview and summary.md are made after them,
+    in the same workers. ``progress(done, total, name)``, if given, is called with done=0 before
+    drawing and after each figure's files and summary.md are written.
     """
     formats = check_formats(formats)
     figures = run.config.figures or ((default_figure(run.config),) if run.results else ())
@@ -338,15 +339,22 @@ def write_report(run, progress=None, formats=("png",), backend=None, workers: in
             written += 1
             tell(written, total, figures[written - 1].name)
 
-    draw_all(items, backend, workers, arrived)
-    if overview:
-        panels = [files[f"{figure.name}.png"] for (files, _), figure in zip(results, figures)]
-        write(overview_files(run, figures, panels, results[len(figures)], formats))
-        tell(total - 1, total, "overview")
+    draw_all(items, backend, workers, arrived, pool)
     for item, result in zip(items, results):
         if item[0] == VIDEO:
             name, data = result
             atomic_write(run.run_dir / "videos" / name, data)
             run.videos = [run.run_dir / "videos" / name]
-    atomic_write(run.summary_path, summary_markdown(run).encode())
+    last = []  # the overview (from the figures' PNGs) and summary.md (which lists it), side by side
+    if overview:
+        panels = [files[f"{figure.name}.png"] for (files, _), figure in zip(results, figures)]
+        last.append((OVERVIEW, run, (figures, panels, results[len(figures)]), formats))
+        run.figures += [folder / f"overview.{ext}" for ext in formats]
+    last.append((SUMMARY, run, None, formats))
+    *made, summary = draw_all(last, backend, workers, pool=pool)
+    for files in made:
+        for name, data in files.items():
+            atomic_write(folder / name, data)
+        tell(total - 1, total, "overview")
+    atomic_write(run.summary_path, summary.encode())
     tell(total, total, "summary.md")

@@ -90,6 +90,21 @@ def make_run_dir(output: str | Path, name: str) -> Path:
 
 
 LOCK_FILE = ".lock"
+_HELD_LOCKS: set[int] = set()  # descriptors of the run-directory locks this process holds
+
+
+def _drop_locks_in_child() -> None:
+    """A forked child (a report worker) shares the parent's lock otherwise, and would hold it
+    past a SIGKILL of the run, so that an immediate resume found the directory busy."""
+    for fd in _HELD_LOCKS:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _HELD_LOCKS.clear()
+
+
+os.register_at_fork(after_in_child=_drop_locks_in_child)
 
 
 def _try_lock(fd: int) -> bool:
@@ -122,8 +137,10 @@ def locked_run_dir(run_dir: Path):
                                     "wait for it to finish, or stop it and then resume")
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _HELD_LOCKS.add(fd)
         yield
     finally:
+        _HELD_LOCKS.discard(fd)
         os.close(fd)  # closing the descriptor releases the lock
 
 

@@ -27,6 +27,7 @@ number of workers, or on being killed and resumed.
 from __future__ import annotations
 
 import contextlib
+import os
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -34,6 +35,7 @@ from pathlib import Path
 from policysearch.errors import NonFiniteError, PolicySearchError
 from policysearch.experiments.backends import EvaluationError, LocalBackend, make_backend
 from policysearch.experiments.config import ExperimentConfig
+from policysearch.experiments.figure_files import close_pool, warm_pool
 from policysearch.experiments.figures import check_formats
 from policysearch.experiments.function_table import cell_row, function_table_markdown, table_cells, table_evaluations
 from policysearch.experiments.jobs import advance, jobs_round, progress, run_settings, segment_iterations, task_for
@@ -193,6 +195,21 @@ class _Work:
 
 
 def _execute(work: _Work, jobs) -> RunResult:
+    # a local run's report workers start now and import the plotting stack while the loop runs
+    pool = warm_pool(min(os.cpu_count() or 1, len(work.config.figures) + 2)) if work.report and not work.remote else None
+    try:
+        result = _compute(work, jobs)
+        if work.report:
+            _write_report(result, work.show_progress, work.formats, work.backend, pool)
+    except BaseException:
+        close_pool(pool, wait=False)
+        raise
+    close_pool(pool)
+    return result
+
+
+def _compute(work: _Work, jobs) -> RunResult:
+    """The loop, metrics.csv sorted, policies.npz and the function table: the run's results."""
     run_dir, config = work.run_dir, work.config
     settings, table = config.settings, config.function_table
     journal = Journal(run_dir, run_settings(config), len(settings))
@@ -215,8 +232,6 @@ def _execute(work: _Work, jobs) -> RunResult:
         rows = [cell_row(table, c, found[c]) for c in table_cells(table)]
         result.function_table = function_table_markdown(table, rows)
         atomic_write(run_dir / "function_table.md", result.function_table.encode())
-    if work.report:
-        _write_report(result, work.show_progress, work.formats, work.backend)
     return result
 
 
@@ -230,9 +245,9 @@ def _report_partial(run_dir: Path, config: ExperimentConfig) -> str:
     return ", with figures and summary.md of them"
 
 
-def _write_report(result: RunResult, show_progress: bool | None, formats=("png",), backend=None) -> None:
+def _write_report(result: RunResult, show_progress: bool | None, formats=("png",), backend=None, pool=None) -> None:
     """Figures and summary.md, with a second progress stage (drawing takes seconds); the
-    figures drawn in ``backend``'s workers when it has a pool (``figure_files``)."""
+    figures drawn in ``backend``'s workers when it has a pool, else in ``pool`` (``figure_files``)."""
     from policysearch.experiments.report import write_report
 
     disable = not show_progress if show_progress is not None else None  # None: a bar only on a TTY
@@ -242,7 +257,7 @@ def _write_report(result: RunResult, show_progress: bool | None, formats=("png",
             bar.total, bar.n = total, done
             bar.set_postfix_str(name, refresh=True)
 
-        write_report(result, progress=progress, formats=formats, backend=backend)
+        write_report(result, progress=progress, formats=formats, backend=backend, pool=pool)
 
 
 def _bar(**options):

@@ -1,9 +1,14 @@
-"""Aggregation over repetitions: means and Student-t confidence intervals."""
+"""Aggregation over repetitions: means and Student-t confidence intervals.
+
+The quantiles come from scipy.special (``stdtrit``, ``ndtri``: the very functions behind
+``scipy.stats.t.ppf`` and ``norm.ppf``, same numbers), which imports in a third of the time
+scipy.stats takes: the report's figure workers need nothing else from scipy.
+"""
 
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
+from scipy.special import ndtri, stdtrit
 
 
 def mean_ci(values: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -23,7 +28,7 @@ def mean_ci(values: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.nda
         mean = np.where(count > 0, safe.sum(axis=0) / np.maximum(count, 1), np.nan)
         dev = np.where(finite, values - mean, 0.0)
         var = (dev**2).sum(axis=0) / np.maximum(count - 1, 1)
-        t = stats.t.ppf(0.5 + level / 2, np.maximum(count - 1, 1))
+        t = stdtrit(np.maximum(count - 1, 1), 0.5 + level / 2)
         half = np.where(count > 1, t * np.sqrt(var / np.maximum(count, 1)), np.nan)
     return mean, half, count
 
@@ -43,7 +48,7 @@ def welch_difference(a: np.ndarray, b: np.ndarray, level: float = 0.95) -> tuple
         if not np.isfinite(se2):
             return diff, float("inf")
         dof = se2**2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
-        return diff, float(stats.t.ppf(0.5 + level / 2, dof) * np.sqrt(se2))
+        return diff, float(stdtrit(dof, 0.5 + level / 2) * np.sqrt(se2))
 
 
 def wilson_interval(successes: int, n: int, level: float = 0.95) -> tuple[float, float]:
@@ -51,7 +56,7 @@ def wilson_interval(successes: int, n: int, level: float = 0.95) -> tuple[float,
     (Wilson 1927; well-behaved at 0 and n successes, unlike the normal approximation)."""
     if n <= 0:
         return float("nan"), float("nan")
-    z = float(stats.norm.ppf(0.5 + level / 2))
+    z = float(ndtri(0.5 + level / 2))
     p = successes / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z / (1 + z * z / n) * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))

@@ -1,52 +1,61 @@
 """Search distributions and the ask/tell optimizers that update them: episodic optimizers
 (``Optimizer``: ask parameter vectors, tell returns) and step-based learners (``StepLearner``:
-ask a policy, tell its ``Episodes``)."""
+ask a policy, tell its ``Episodes``).
 
-from policysearch.search.base import Optimizer
-from policysearch.search.cmaes import CMAES, CMAESConfig
-from policysearch.search.finite_differences import FiniteDifferences, FiniteDifferencesConfig
-from policysearch.search.gaussian import DiagonalGaussian, FullGaussian, weighted_ml
-from policysearch.search.nes import SNES, XNES, SNESConfig, XNESConfig
-from policysearch.search.pgpe import PGPE, PGPEConfig
-from policysearch.search.policy_gradient import PolicyGradient, PolicyGradientConfig
-from policysearch.search.contextual_reps import ContextualREPS, ContextualREPSConfig
-from policysearch.search.reps import REPS, REPSConfig, reps_weights
-from policysearch.search.shaping import rank_utilities
-from policysearch.search.step_based import StepENAC, StepENACConfig, StepLearner, StepREINFORCE, StepREINFORCEConfig
-from policysearch.search.weighted import PIBB, RWR, PIBBConfig, PoWER, PoWERConfig, RWRConfig
+The names are imported on first use (PEP 562): the optimizers' modules pull in scipy.linalg
+and scipy.optimize (~0.8 s), which a run of one optimizer, or the CLI, need not pay for all.
+"""
 
-__all__ = [
-    "StepENAC",
-    "StepENACConfig",
-    "StepLearner",
-    "StepREINFORCE",
-    "StepREINFORCEConfig",
-    "CMAES",
-    "CMAESConfig",
-    "ContextualREPS",
-    "ContextualREPSConfig",
-    "PIBB",
-    "PIBBConfig",
-    "PoWER",
-    "PoWERConfig",
-    "REPS",
-    "REPSConfig",
-    "RWR",
-    "RWRConfig",
-    "DiagonalGaussian",
-    "FiniteDifferences",
-    "FiniteDifferencesConfig",
-    "FullGaussian",
-    "Optimizer",
-    "PGPE",
-    "PGPEConfig",
-    "PolicyGradient",
-    "PolicyGradientConfig",
-    "SNES",
-    "SNESConfig",
-    "XNES",
-    "XNESConfig",
-    "rank_utilities",
-    "reps_weights",
-    "weighted_ml",
-]
+from __future__ import annotations
+
+import importlib
+
+_WHERE = {
+    "CMAES": "policysearch.search.cmaes",
+    "CMAESConfig": "policysearch.search.cmaes",
+    "ContextualREPS": "policysearch.search.contextual_reps",
+    "ContextualREPSConfig": "policysearch.search.contextual_reps",
+    "DiagonalGaussian": "policysearch.search.gaussian",
+    "FiniteDifferences": "policysearch.search.finite_differences",
+    "FiniteDifferencesConfig": "policysearch.search.finite_differences",
+    "FullGaussian": "policysearch.search.gaussian",
+    "Optimizer": "policysearch.search.base",
+    "PGPE": "policysearch.search.pgpe",
+    "PGPEConfig": "policysearch.search.pgpe",
+    "PIBB": "policysearch.search.weighted",
+    "PIBBConfig": "policysearch.search.weighted",
+    "PoWER": "policysearch.search.weighted",
+    "PoWERConfig": "policysearch.search.weighted",
+    "PolicyGradient": "policysearch.search.policy_gradient",
+    "PolicyGradientConfig": "policysearch.search.policy_gradient",
+    "REPS": "policysearch.search.reps",
+    "REPSConfig": "policysearch.search.reps",
+    "RWR": "policysearch.search.weighted",
+    "RWRConfig": "policysearch.search.weighted",
+    "SNES": "policysearch.search.nes",
+    "SNESConfig": "policysearch.search.nes",
+    "StepENAC": "policysearch.search.step_based",
+    "StepENACConfig": "policysearch.search.step_based",
+    "StepLearner": "policysearch.search.step_based",
+    "StepREINFORCE": "policysearch.search.step_based",
+    "StepREINFORCEConfig": "policysearch.search.step_based",
+    "XNES": "policysearch.search.nes",
+    "XNESConfig": "policysearch.search.nes",
+    "rank_utilities": "policysearch.search.shaping",
+    "reps_weights": "policysearch.search.reps",
+    "weighted_ml": "policysearch.search.gaussian",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_WHERE[name]), name)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))

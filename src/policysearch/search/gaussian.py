@@ -8,9 +8,15 @@ Cholesky factor, plus the weighted ML fit of [TH] eq. 2.14-2.15.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from policysearch._validation import as_batch, as_float_array, check_mean, check_mean_std
+
+
+def solve_triangular(*args, **kwargs):
+    """scipy.linalg's, imported on first use: a diagonal Gaussian (the policy gradient's) never needs it."""
+    from scipy.linalg import solve_triangular as solve
+
+    return solve(*args, **kwargs)
 
 _LOG_2PI = np.log(2.0 * np.pi)
 
