@@ -17,6 +17,7 @@ from policysearch.experiments.results import best_setting, final_returns, return
 
 _PLT = None
 LEGEND_GAP_PT = 34  # below the axes: clears the x tick labels and the x label
+RIGHT_IN = 0.15  # right margin: room for half of the last x tick label
 CAP_FACTOR = 1e3  # a log axis shows at most this multiple of the largest starting cost when some curves explode
 NOISY_INK = 20.0  # axis heights of vertical path: above it a curve is drawn thin and faint, or it paints over its neighbours
 
@@ -279,9 +280,29 @@ def render_figure(run, figure: Figure, formats: tuple[str, ...] = ("png",)) -> t
     figure, its legend lines (the summary lists them). Touches no file, so a worker process of
     any backend can draw it."""
     notes: list = []
-    fig, ax = _pyplot().subplots(figsize=(7, 4.2 + 0.14 * _legend_rows(figure)), layout="constrained")
+    fig, ax = _pyplot().subplots(figsize=(7, 4.2 + 0.14 * _legend_rows(figure)))
+    fig.subplots_adjust(left=0.1, right=1 - RIGHT_IN / 7)  # the legend's column test measures this width
     draw(ax, run, figure, notes=notes if figure.kind == "trace" else None)
+    _fit(fig, ax)
     return _save(fig, figure.name, formats), notes
+
+
+def _fit(fig, ax) -> None:
+    """Margins for one axes with a title above and the legend below, from the widths of the
+    major y tick labels and the legend's height: one measuring pass, where constrained layout
+    made two of every tick label's extent (~60% of a figure's time)."""
+    renderer = fig.canvas.get_renderer()
+    width, height = fig.get_size_inches()
+    inches = 1.0 / fig.dpi
+    labels = [t.get_window_extent(renderer).width for t in ax.yaxis.get_majorticklabels() if t.get_text()]
+    ylabel = ax.yaxis.label.get_window_extent(renderer).width if ax.yaxis.label.get_text() else 0.0
+    left = (max(labels, default=0.0) + ylabel) * inches + 0.22  # + tick marks, pads and the edge
+    title = ax.title.get_window_extent(renderer).height * inches if ax.title.get_text() else 0.0
+    legend = ax.get_legend()
+    below = legend.get_window_extent(renderer).height * inches if legend is not None else 0.0
+    bottom = LEGEND_GAP_PT / 72 + below + 0.06
+    fig.subplots_adjust(left=min(left / width, 0.4), right=1 - RIGHT_IN / width, top=1 - (title + 0.12) / height,
+                        bottom=min(bottom / height, 0.7))
 
 
 def render_solution(run) -> bytes | None:
