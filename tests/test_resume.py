@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -39,6 +40,27 @@ def reference(tmp_path_factory):
     start = time.perf_counter()
     result = run(CONFIG, tmp_path_factory.mktemp("reference"), show_progress=False)
     return result, time.perf_counter() - start
+
+
+def children(pid: int) -> list[int]:
+    """PIDs whose parent is ``pid`` (Linux /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # it ended meanwhile
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    """Running (a zombie waiting for its reaper counts as gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 def cli(*args):
@@ -207,12 +229,18 @@ def test_resume_while_the_run_is_alive_is_refused_and_a_killed_holder_releases_t
             assert time.time() < deadline and proc.poll() is None
             time.sleep(0.02)
         proc.send_signal(signal.SIGSTOP)  # alive and holding the lock, however busy the machine is
+        workers = children(proc.pid)  # the report's pool, forked at the run's start
         (run_dir,) = (tmp_path / "runs").glob("killme-*")
         assert main(["resume", str(run_dir), "--no-progress"]) == 2
         assert f"{run_dir} is being written by another policysearch process (PID {proc.pid})" in capsys.readouterr().err
     finally:
         proc.kill()  # SIGKILL: the OS drops the lock with the process
         proc.wait()
+    assert len(workers) == min(os.cpu_count() or 1, len(CONFIG.figures) + 2) or (os.cpu_count() or 1) < 2
+    deadline = time.time() + 30
+    while any(alive(pid) for pid in workers):  # they die with the run, not linger waiting for work
+        assert time.time() < deadline, f"report workers {[p for p in workers if alive(p)]} outlived the killed run"
+        time.sleep(0.05)
     assert main(["resume", str(run_dir), "--no-progress"]) == 0
     assert (run_dir / "metrics.csv").read_bytes() == (ref.run_dir / "metrics.csv").read_bytes()
     assert state_jobs(run_dir) == state_jobs(ref.run_dir)

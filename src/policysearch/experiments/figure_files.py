@@ -112,9 +112,28 @@ def _can_fork() -> bool:
     return "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
 
 
-def _warm_worker() -> None:
+def _die_with_parent(parent: int) -> None:
+    """End this worker when the run's process ends: a SIGKILLed run cannot shut its pool down,
+    and a forked worker waits for work forever (its siblings hold the task pipe open)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG (Linux)
+    except (OSError, AttributeError):  # elsewhere: look for the parent once a second
+        def watch() -> None:
+            while os.getppid() == parent:
+                threading.Event().wait(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, daemon=True).start()
+    if os.getppid() != parent:  # it died before the signal was armed
+        os._exit(1)
+
+
+def _warm_worker(parent: int) -> None:
     """A ``warm_pool`` worker's start: the report's imports, at low priority (the run computes
     beside it); Ctrl-C is the run's to handle (it closes the pool)."""
+    _die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         os.nice(10)
@@ -134,7 +153,8 @@ def warm_pool(n: int):
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork"), initializer=_warm_worker)
+    pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork"), initializer=_warm_worker,
+                               initargs=(os.getpid(),))
     pool.submit(int)  # forks all n workers now (the fork context starts them at the first task)
     return pool
 
@@ -163,7 +183,8 @@ def _in_pool(items, n: int, results: list, done, pool=None) -> list[int]:
             import scipy.special  # noqa: F401
 
             _pyplot()
-        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(method))
+        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(method), initializer=_die_with_parent,
+                                   initargs=(os.getpid(),))
     left = set(range(len(items)))
     try:
         futures = {pool.submit(_draw, items[i]): i for i in range(len(items))}

@@ -227,9 +227,16 @@ def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_diverge
     job.episodes += int(returns.shape[0])
     job.iteration += 1
     with np.errstate(over="ignore", invalid="ignore"):
-        rows.append((job.setting_index, job.repetition, it, job.episodes, float(returns.mean()),
-                     float(returns.max()), float(np.asarray(job.optimizer.std).mean())))
+        rows.append((job.setting_index, job.repetition, it, job.episodes, _mean(returns),
+                     float(np.maximum.reduce(returns)), _mean(np.asarray(job.optimizer.std, dtype=float))))
     mark_done(job, setting)
+
+
+def _mean(values: np.ndarray) -> float:
+    """``float(values.mean())`` bit for bit (the same pairwise sum, one IEEE division), without
+    ``np.mean``'s Python layers: ~8 us of a ~200 us iteration."""
+    values = values.ravel()
+    return float(np.add.reduce(values)) / values.size if values.size else float("nan")
 
 
 def run_segment(work):

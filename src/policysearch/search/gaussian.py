@@ -27,6 +27,14 @@ class DiagonalGaussian:
     def __init__(self, mean, std) -> None:
         self.mean, self.std = check_mean_std(mean, std)  # copies; a scalar std is broadcast
 
+    @classmethod
+    def _trusted(cls, mean: np.ndarray, std: np.ndarray) -> "DiagonalGaussian":
+        """From a finite float mean ``(d,)`` and positive std ``(d,)`` that an optimizer's update
+        just made (and checked): kept as they are, unchecked (the checks cost ~20 us a call)."""
+        self = cls.__new__(cls)
+        self.mean, self.std = mean, std
+        return self
+
     @property
     def dim(self) -> int:
         return self.mean.shape[0]

@@ -110,9 +110,14 @@ class PolicyGradient:
         """Estimated (natural) gradient ``(d,)`` or, with a learned std, ``(2d,)`` [mean; std part]."""
         cfg, dist = self.config, self.distribution
         returns = normalize_returns(cfg.normalize, returns)
-        scores = dist.score_mean(thetas)
+        thetas = dist._check(thetas)
+        diff = thetas - dist.mean  # the scores' arithmetic as DiagonalGaussian.score_* does it
+        scores = diff / dist.std**2
         if cfg.learn_std:
-            std_score = dist.score_std(thetas) if cfg.std_parameterization == "std" else dist.score_log_std(thetas)
+            if cfg.std_parameterization == "std":
+                std_score = (diff**2 - dist.std**2) / dist.std**3
+            else:
+                std_score = (diff / dist.std) ** 2 - 1.0
             scores = np.hstack([scores, std_score])
         grad = likelihood_ratio_gradient(scores, returns, baseline(cfg.baseline, scores, returns))
         if cfg.natural:
@@ -140,7 +145,7 @@ class PolicyGradient:
                     std = np.clip(std, old_std / cap, old_std * cap)
                 std = np.maximum(std, cfg.std_min)
         check_finite_state("PolicyGradient", mean=mean, std=std)
-        self.distribution = DiagonalGaussian(mean, std)
+        self.distribution = DiagonalGaussian._trusted(mean, np.broadcast_to(std, mean.shape).copy())
         self.last_gradient = grad
         self.iteration += 1
         self._asked = None
