@@ -18,6 +18,7 @@ imports the plotting stack (~1.5 s of a short run's critical path).
 
 from __future__ import annotations
 
+import importlib
 import io
 import os
 import signal
@@ -140,7 +141,7 @@ def _warm_worker(parent: int) -> None:
     except OSError:  # a platform without it: merely slower
         pass
     _pyplot()
-    import scipy.stats  # noqa: F401  (summary.md's tests; the figures need only scipy.special)
+    importlib.import_module("scipy.stats")  # summary.md's tests; the figures need only scipy.special
 
 
 def warm_pool(n: int):
@@ -180,14 +181,15 @@ def _in_pool(items, n: int, results: list, done, pool=None) -> list[int]:
     if own:
         method = "fork" if _can_fork() else "spawn"
         if method == "fork":  # what every item imports, imported once for all of them
-            import scipy.special  # noqa: F401
+            importlib.import_module("scipy.special")
 
             _pyplot()
         pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(method), initializer=_die_with_parent,
                                    initargs=(os.getpid(),))
     left = set(range(len(items)))
     try:
-        futures = {pool.submit(_draw, items[i]): i for i in range(len(items))}
+        first = sorted(range(len(items)), key=lambda i: items[i][0] != VIDEO)  # the longest item starts first
+        futures = {pool.submit(_draw, items[i]): i for i in first}
         for future in as_completed(futures):
             i = futures[future]
             results[i] = future.result()
