@@ -28,6 +28,11 @@ kernel and numpy path in the same process, and the first call's cost in a fresh 
 import plus compiling, or loading the compiled code from an empty or a filled cache directory).
 [RS10]'s PyBrain took about 17 ms per 200-step episode; the bars: N = 1 at least 20x faster
 (<= 0.85 ms), and N = 2 within 5x of N = 1000 per episode.
+
+Step-based: ms per episode of ``CartPoleBalance().run`` with the policy ``StepREINFORCE.ask`` gives
+(LQR weights, held noise p = 0.25, std 0.2, so every episode lasts 200 steps) at N = 1, 2, 50,
+1000, compiled (``tasks/cartpole_steps.py``) against ``compiled = False`` in the same process,
+after checking that both give the same episodes and generator states bit for bit.
 """
 
 from __future__ import annotations
@@ -44,6 +49,8 @@ import gymnasium
 import numpy as np
 
 from policysearch.policies.controllers import LinearController
+from policysearch.policies.explorers import HeldActionNoise
+from policysearch.search.step_based import StepREINFORCE
 from policysearch.tasks.cartpole import CartPoleBalance, lqr_weights
 from policysearch.tasks.cartpole_env import ENV_ID, CartPoleBalanceEnv
 from _common import best_time, cpu_model  # noqa: E402  (run as a script from the repo root)
@@ -136,6 +143,33 @@ def small_batches(w: np.ndarray, quick: bool) -> None:
         print(f"Fresh process, {label}: first `evaluate` {first:.2f} s (numba import + kernel), second {second * 1e3:.2f} ms.")
 
 
+def step_based(w: np.ndarray, quick: bool) -> None:
+    """``run`` of a StepREINFORCE policy per episode, compiled against the numpy path."""
+    compiled, numpy_path = CartPoleBalance(), CartPoleBalance()
+    numpy_path.compiled = False
+    seconds = 0.1 if quick else 0.4
+    rows = {}
+    for n in (1, 2, 50, 1000):
+        learner = StepREINFORCE(LinearController(), w, HeldActionNoise(1, 0.2, p=0.25), n_episodes=max(n, 2))
+        (a_rng, b_rng), rng = [np.random.default_rng(n) for _ in range(2)], np.random.default_rng(0)
+        a = compiled.run(learner.ask(a_rng), n, a_rng)
+        b = numpy_path.run(learner.ask(b_rng), n, b_rng)
+        same = all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("observations", "actions", "rewards", "alive"))
+        assert same and a_rng.bit_generator.state == b_rng.bit_generator.state, f"paths disagree at N={n}"
+        assert np.all(a.lengths == 200)
+        policy = learner.ask(rng)  # one policy, reused: its held noise restarts at t = 0
+        rows[n] = (per_episode(lambda: compiled.run(policy, n, rng), n, seconds),
+                   per_episode(lambda: numpy_path.run(policy, n, rng), n, seconds))
+    print()
+    print("Step-based `run` (StepREINFORCE policy, held noise p = 0.25), ms per 200-step episode (best of 3 runs "
+          "of ~%.1f s each; compiled == numpy episodes checked at every N):" % seconds)
+    print()
+    print("| N | compiled | numpy | numpy / compiled |")
+    print("|---:|---:|---:|---:|")
+    for n, (k, p) in rows.items():
+        print(f"| {n:,} | {k * 1e3:.4f} | {p * 1e3:.4f} | {p / k:,.1f}x |")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="env loops on 200 episodes, scaled to 1,000")
@@ -201,6 +235,7 @@ def main(argv=None) -> int:
     print(f"evaluate (compiled) vs gymnasium.make loop at 1,000 episodes: {speedup:,.0f}x "
           f"(target >= 50x: {'met' if speedup >= 50 else 'NOT met'}); vs the unwrapped env: {t_raw / t_eval[n]:,.0f}x.")
     small_batches(w, args.quick)
+    step_based(w, args.quick)
     return 0
 
 

@@ -27,8 +27,8 @@ flag reproduces it too. Use the flag only for side-by-side checks against the 20
 a step task (``run``: episodes of any policy, as ``Episodes``). Its ``evaluate`` and
 ``evaluate_seeded`` with a ``LinearController`` or ``MLPController`` run each episode in compiled
 code (``tasks/cartpole_kernel.py``, numba), for every batch size, so small batches cost their
-physics rather than 200 numpy calls per step; ``_rollout`` below stays the reference it is tested
-against and runs everything else (other controllers, ``run``, ``simulate``, ``frames``).
+physics rather than 200 numpy calls per step; so does ``run`` for the common stochastic policies
+(``tasks/cartpole_steps.py``). ``_rollout`` below stays the reference and runs everything else.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from policysearch.tasks.base import Episodes, check_seeds
 
 STATE_DIM = 4
 _OBS_SCALE = np.array([3.0, np.pi, np.pi, np.pi])  # PyBrain sensor limits, applied in sensor order (PyBrain ``cartpole.py``)
-NUMPY_ENV = "POLICYSEARCH_CARTPOLE_NUMPY"  # set to 1: CartPoleBalance.evaluate* take the numpy path (checks)
+NUMPY_ENV = "POLICYSEARCH_CARTPOLE_NUMPY"  # set to 1: CartPoleBalance.evaluate*/run* take the numpy path (checks)
 
 
 @dataclass(frozen=True)
@@ -205,14 +205,19 @@ def _rollout(policy, n_episodes, rng, cfg, initial, record, diverge_to_minus_inf
     """The batched episodes. Non-finite actions of live episodes raise ``ValueError``, or, with
     ``diverge_to_minus_inf`` (controllers whose huge parameters overflow), end those episodes
     with return -inf."""
+    return _grouped_rollout([(policy, n_episodes)], _start(n_episodes, rng, cfg, initial), cfg, record,
+                            diverge_to_minus_inf)[0]
+
+
+def _start(n_episodes, rng, cfg, initial) -> np.ndarray:
+    """``(n_episodes, 4)`` initial states: a copy of ``initial``, or drawn by ``initial_states``."""
     check_int("n_episodes", n_episodes, 1)
     if initial is None:
-        x = initial_states(rng, n_episodes, cfg)
-    else:
-        x = as_batch("initial", initial, (STATE_DIM,), allow_single=False).copy()
-        if x.shape[0] != n_episodes:
-            raise ValueError(f"initial must have shape ({n_episodes}, 4) (n_episodes rows), got {x.shape}")
-    return _grouped_rollout([(policy, n_episodes)], x, cfg, record, diverge_to_minus_inf)[0]
+        return initial_states(rng, n_episodes, cfg)
+    x = as_batch("initial", initial, (STATE_DIM,), allow_single=False).copy()
+    if x.shape[0] != n_episodes:
+        raise ValueError(f"initial must have shape ({n_episodes}, 4) (n_episodes rows), got {x.shape}")
+    return x
 
 
 def _grouped_rollout(groups, x, cfg, record, diverge_to_minus_inf=False) -> list:
@@ -299,14 +304,9 @@ def _compiled_episodes(controller, thetas: np.ndarray, initial: np.ndarray, cfg:
     from policysearch.tasks import cartpole_kernel  # numba is imported on first use only
 
     kind, n_hidden, bias = _kernel_controller(controller)
-    g, l, mp, mc, h = cfg.gravity, cfg.pole_half_length, cfg.pole_mass, cfg.cart_mass, cfg.dt
-    four_thirds = 1.0 if cfg.pybrain2010_compat else 4.0 / 3.0
-    # the scalar subexpressions of cartpole_derivatives / rk4_step / _force, grouped as numpy evaluates them
-    return cartpole_kernel.episodes(
-        kind, np.ascontiguousarray(thetas, dtype=np.float64), int(n_hidden), bool(bias), np.ascontiguousarray(
-            initial, dtype=np.float64), _OBS_SCALE, float(g), float(mc + mp), float(mp * l), float(four_thirds * l * (mc + mp)),
-        bool(cfg.pybrain2010_compat), float(h), float(0.5 * h), float(h / 6.0), float(cfg.force_scale), float(cfg.force_limit),
-        int(cfg.n_steps), float(cfg.angle_limit), float(cfg.position_limit), float(cfg.centre_angle), float(cfg.centre_position))
+    return cartpole_kernel.episodes(kind, np.ascontiguousarray(thetas, dtype=np.float64), int(n_hidden), bool(bias),
+                                    np.ascontiguousarray(initial, dtype=np.float64),
+                                    *cartpole_kernel.physics(cfg, _OBS_SCALE))
 
 
 def simulate(policy: Callable, n_episodes: int, rng: np.random.Generator, cfg: CartPoleConfig = CartPoleConfig(),
@@ -405,15 +405,16 @@ class CartPoleBalance:
     action_dim = 1
 
     def run(self, policy: Callable, n_episodes: int, rng: np.random.Generator, initial=None) -> Episodes:
-        """``simulate`` with this task's config: ``Episodes`` of any policy (for step-based learners)."""
-        return simulate(policy, n_episodes, rng, self.config, initial)
+        """``simulate`` with this task's config: ``Episodes`` of any policy (for step-based learners),
+        compiled for the common ``StochasticPolicy`` kinds (``tasks/cartpole_steps.py``), bit for bit."""
+        from policysearch.tasks.cartpole_steps import run_groups
+
+        return run_groups(self, [(policy, n_episodes)], _start(n_episodes, rng, self.config, initial))[0]
 
     def run_many(self, requests) -> list[Episodes]:
-        """``[run(policy, n, rng) for policy, n, rng in requests]`` in one numpy batch, bit for bit
+        """``[run(policy, n, rng) for policy, n, rng in requests]`` in one batch, bit for bit
         (each ``rng`` draws its initial states in request order, each policy is called as alone):
         the runner's step-based repetitions advance together this way."""
-        requests = list(requests)
-        for _, count, _ in requests:
-            check_int("n_episodes", count, 1)
-        x = np.concatenate([initial_states(rng, count, self.config) for _, count, rng in requests])
-        return _grouped_rollout([(policy, count) for policy, count, _ in requests], x, self.config, record=True)
+        from policysearch.tasks.cartpole_steps import run_many
+
+        return run_many(self, requests)

@@ -1,4 +1,6 @@
-"""Whole cart-pole episodes in compiled code (numba): the fast path of ``CartPoleBalance.evaluate``.
+"""Whole cart-pole episodes in compiled code (numba): the fast path of ``CartPoleBalance.evaluate``
+(``episodes``) and of ``run`` for the step-based learners' policies (``step_episodes``, which also
+draws the action noise from the policy's generator, as ``tasks/cartpole_steps.py`` describes).
 
 ``tasks/cartpole.py``'s numpy batch loops over the 200 time steps in Python, so a batch of 1 or 2
 episodes costs about as much as a batch of 1,000 (per-step numpy overhead). Here each episode is
@@ -19,8 +21,8 @@ numpy path only to rounding. With numpy's three functions replaced by libm's, bo
 episodes are bit-identical (tests/test_cartpole_kernel.py).
 
 The scalars combined before they meet an array in the numpy code (``mc + mp``, ``mp * l``,
-``4/3 l (mc + mp)``, ``h / 2``, ``h / 6``) are computed in Python by ``CartPoleBalance`` and passed
-in, so they round exactly as there. The compiled code is cached on disk beside this file (or in
+``4/3 l (mc + mp)``, ``h / 2``, ``h / 6``) are computed in Python (``physics``) and passed in, so
+they round exactly as there. The compiled code is cached on disk beside this file (or in
 numba's user cache directory when the package is read-only), so later processes, spawned
 backend workers included, load it (~0.3 s after numba's own import) instead of compiling (~3 s).
 """
@@ -44,6 +46,17 @@ def _jit(fn):
         return njit(cache=True, **_OPTIONS)(fn)
     except RuntimeError:
         return njit(**_OPTIONS)(fn)
+
+
+def physics(cfg, obs_scale: np.ndarray) -> tuple:
+    """The kernels' arguments from ``obs_scale (4,)`` on, for a ``CartPoleConfig``: the scalar
+    subexpressions of cartpole_derivatives / rk4_step / _force, grouped as numpy evaluates them."""
+    g, l, mp, mc, h = cfg.gravity, cfg.pole_half_length, cfg.pole_mass, cfg.cart_mass, cfg.dt
+    four_thirds = 1.0 if cfg.pybrain2010_compat else 4.0 / 3.0
+    return (obs_scale, float(g), float(mc + mp), float(mp * l), float(four_thirds * l * (mc + mp)),
+            bool(cfg.pybrain2010_compat), float(h), float(0.5 * h), float(h / 6.0), float(cfg.force_scale),
+            float(cfg.force_limit), int(cfg.n_steps), float(cfg.angle_limit), float(cfg.position_limit),
+            float(cfg.centre_angle), float(cfg.centre_position))
 
 
 @_jit
@@ -89,6 +102,39 @@ def _action(kind, p, n_hidden, bias, o0, o1, o2, o3):
 
 
 @_jit
+def _force(a, force_scale, force_limit):
+    """``clip(force_scale a, -force_limit, force_limit)`` N; the product may overflow to +-inf,
+    which the clip saturates (as np.clip)."""
+    force = force_scale * a
+    if force < -force_limit:
+        return -force_limit
+    if force > force_limit:
+        return force_limit
+    return force
+
+
+@_jit
+def _rk4(x0, x1, x2, x3, force, g, total_mass, mp_l, inertia_term, compat, h, half_h, sixth_h):
+    """``rk4_step`` for one state ``(theta, theta_dot, s, s_dot)`` with the force held: the next state."""
+    a1, b1 = _derivatives(x0, x1, x3, force, g, total_mass, mp_l, inertia_term, compat)
+    k1 = (x1, a1, x3, b1)
+    y0, y1, y3 = x0 + half_h * k1[0], x1 + half_h * k1[1], x3 + half_h * k1[3]
+    a2, b2 = _derivatives(y0, y1, y3, force, g, total_mass, mp_l, inertia_term, compat)
+    k2 = (y1, a2, y3, b2)
+    y0, y1, y3 = x0 + half_h * k2[0], x1 + half_h * k2[1], x3 + half_h * k2[3]
+    a3, b3 = _derivatives(y0, y1, y3, force, g, total_mass, mp_l, inertia_term, compat)
+    k3 = (y1, a3, y3, b3)
+    y0, y1, y3 = x0 + h * k3[0], x1 + h * k3[1], x3 + h * k3[3]
+    a4, b4 = _derivatives(y0, y1, y3, force, g, total_mass, mp_l, inertia_term, compat)
+    k4 = (y1, a4, y3, b4)
+    n0 = x0 + sixth_h * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+    n1 = x1 + sixth_h * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+    n2 = x2 + sixth_h * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+    n3 = x3 + sixth_h * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    return n0, n1, n2, n3
+
+
+@_jit
 def episodes(kind, params, n_hidden, bias, initial, obs_scale, g, total_mass, mp_l, inertia_term, compat,
              h, half_h, sixth_h, force_scale, force_limit, n_steps, angle_limit, position_limit,
              centre_angle, centre_position):
@@ -118,27 +164,9 @@ def episodes(kind, params, n_hidden, bias, initial, obs_scale, g, total_mass, mp
             if not math.isfinite(a):  # diverged: ends before the step, state stays finite
                 total = -math.inf
                 break
-            force = force_scale * a  # may overflow to +-inf, which the clip saturates (as np.clip)
-            if force < -force_limit:
-                force = -force_limit
-            elif force > force_limit:
-                force = force_limit
-            # RK4 with the force held: k = (theta_dot, theta_acc, s_dot, s_acc) at each stage
-            a1, b1 = _derivatives(x0, x1, x3, force, g, total_mass, mp_l, inertia_term, compat)
-            k1 = (x1, a1, x3, b1)
-            y0, y1, y3 = x0 + half_h * k1[0], x1 + half_h * k1[1], x3 + half_h * k1[3]
-            a2, b2 = _derivatives(y0, y1, y3, force, g, total_mass, mp_l, inertia_term, compat)
-            k2 = (y1, a2, y3, b2)
-            y0, y1, y3 = x0 + half_h * k2[0], x1 + half_h * k2[1], x3 + half_h * k2[3]
-            a3, b3 = _derivatives(y0, y1, y3, force, g, total_mass, mp_l, inertia_term, compat)
-            k3 = (y1, a3, y3, b3)
-            y0, y1, y3 = x0 + h * k3[0], x1 + h * k3[1], x3 + h * k3[3]
-            a4, b4 = _derivatives(y0, y1, y3, force, g, total_mass, mp_l, inertia_term, compat)
-            k4 = (y1, a4, y3, b4)
-            x0 = x0 + sixth_h * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-            x1 = x1 + sixth_h * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-            x2 = x2 + sixth_h * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-            x3 = x3 + sixth_h * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+            force = _force(a, force_scale, force_limit)
+            x0, x1, x2, x3 = _rk4(x0, x1, x2, x3, force, g, total_mass, mp_l, inertia_term, compat, h, half_h,
+                                  sixth_h)
             taken = t + 1
             # step_reward: the centre test first, then failure, -2 per step not taken
             abs_theta, abs_s = abs(x0), abs(x2)
@@ -154,3 +182,86 @@ def episodes(kind, params, n_hidden, bias, initial, obs_scale, g, total_mass, mp
         returns[row], steps[row] = total, taken
         final[row, 0], final[row, 1], final[row, 2], final[row, 3] = x0, x1, x2, x3
     return returns, steps, final
+
+
+GAUSSIAN, HELD = 0, 1  # explorer kinds: GaussianActionNoise, HeldActionNoise (one action)
+
+
+@_jit
+def step_episodes(kind, params, n_hidden, bias, noise, p, std, rng, initial, obs_scale, g, total_mass, mp_l,
+                  inertia_term, compat, h, half_h, sixth_h, force_scale, force_limit, n_steps, angle_limit,
+                  position_limit, centre_angle, centre_position):
+    """The recorded episodes of one ``StochasticPolicy`` group, as ``cartpole._grouped_rollout`` runs it.
+
+    ``params (P,)`` the controller's (as ``episodes``), ``noise`` GAUSSIAN or HELD (redrawn with
+    probability ``p``), ``std`` the noise std, ``rng`` the policy's generator, ``initial (N, 4)``;
+    the other arguments as ``episodes``. Time-major like the numpy path: at each step with a live
+    row the noise of all N rows is drawn (HELD at ``t > 0`` and ``p < 1``: N uniforms, then N
+    normals), so ``rng`` and the held noise end where the explorer's ``perturb`` leaves them.
+
+    Returns ``(observations (N, T, 4), actions (N, T, 1), rewards (N, T), alive (N, T) bool,
+    terminated (N,) bool, states (N, T + 1, 4), held (N, 1), resampled (T, N) bool, calls, bad_step,
+    bad_count)``: ``calls`` steps drew noise (``resampled[:calls]``); ``bad_step >= 0`` when
+    ``bad_count`` live rows had a non-finite action there (the caller raises; the rest is partial).
+    """
+    n = initial.shape[0]
+    obs_rec, act_rec = np.zeros((n, n_steps, 4)), np.zeros((n, n_steps, 1))
+    rewards, alive = np.zeros((n, n_steps)), np.zeros((n, n_steps), dtype=np.bool_)
+    terminated, states = np.zeros(n, dtype=np.bool_), np.empty((n, n_steps + 1, 4))
+    held, resampled = np.zeros((n, 1)), np.zeros((n_steps, n), dtype=np.bool_)
+    fresh, act = np.ones(n, dtype=np.bool_), np.zeros(n)
+    x = np.empty((n, 4))
+    for i in range(n):  # element loops, not slice assignments: those took ~5 s of the first compile
+        for c in range(4):
+            x[i, c] = states[i, 0, c] = initial[i, c]
+    live, n_live, calls, bad_step, bad_count = np.ones(n, dtype=np.bool_), n, 0, -1, 0
+    for t in range(n_steps):
+        if n_live == 0:
+            for i in range(n):
+                for k in range(t + 1, n_steps + 1):
+                    for c in range(4):
+                        states[i, k, c] = x[i, c]
+            break
+        if noise == HELD and t > 0 and p != 1.0:  # HeldActionNoise.perturb: rng.random(n) < p first
+            for i in range(n):
+                fresh[i] = rng.random() < p
+        for i in range(n):  # then rng.standard_normal((n, 1)); held rows keep their draw
+            z = rng.standard_normal()
+            if noise == GAUSSIAN or fresh[i]:
+                held[i, 0] = z
+            resampled[calls, i] = fresh[i]
+        calls += 1
+        bad = 0
+        for i in range(n):
+            if live[i]:
+                o0, o1 = x[i, 0] / obs_scale[0], x[i, 1] / obs_scale[1]
+                o2, o3 = x[i, 2] / obs_scale[2], x[i, 3] / obs_scale[3]
+                a = _action(kind, params, n_hidden, bias, o0, o1, o2, o3) + std * held[i, 0]
+                if not math.isfinite(a):
+                    bad += 1
+                act[i] = a
+                obs_rec[i, t, 0], obs_rec[i, t, 1], obs_rec[i, t, 2], obs_rec[i, t, 3] = o0, o1, o2, o3
+        if bad:
+            bad_step, bad_count = t, bad
+            break
+        for i in range(n):
+            if live[i]:
+                act_rec[i, t, 0], alive[i, t] = act[i], True
+                x0, x1, x2, x3 = _rk4(x[i, 0], x[i, 1], x[i, 2], x[i, 3], _force(act[i], force_scale, force_limit),
+                                      g, total_mass, mp_l, inertia_term, compat, h, half_h, sixth_h)
+                x[i, 0], x[i, 1], x[i, 2], x[i, 3] = x0, x1, x2, x3
+                # step_reward: the centre test first, then failure, -2 per step not taken (-0.0 on the last)
+                abs_theta, abs_s = abs(x0), abs(x2)
+                failed = abs_theta > angle_limit or abs_s > position_limit
+                if abs_theta < centre_angle and abs_s < centre_position:
+                    rewards[i, t] = 0.0
+                elif failed:
+                    rewards[i, t] = -2.0 * (n_steps - (t + 1))
+                else:
+                    rewards[i, t] = -1.0
+                if failed:
+                    terminated[i], live[i] = True, False
+                    n_live -= 1
+            for c in range(4):
+                states[i, t + 1, c] = x[i, c]
+    return obs_rec, act_rec, rewards, alive, terminated, states, held, resampled, calls, bad_step, bad_count
