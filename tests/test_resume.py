@@ -42,16 +42,20 @@ def reference(tmp_path_factory):
     return result, time.perf_counter() - start
 
 
-def children(pid: int) -> list[int]:
-    """PIDs whose parent is ``pid`` (Linux /proc)."""
-    found = []
+def descendants(pid: int) -> list[int]:
+    """PIDs of the live processes below ``pid`` (Linux /proc): children, their children, ..."""
+    parents = {}
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             fields = stat.read_text().rsplit(")", 1)[1].split()
         except OSError:  # it ended meanwhile
             continue
-        if int(fields[1]) == pid:
-            found.append(int(stat.parent.name))
+        if fields[0] != "Z":
+            parents[int(stat.parent.name)] = int(fields[1])
+    found, frontier = [], [pid]
+    while frontier:
+        below = [child for child, parent in parents.items() if parent in frontier]
+        found, frontier = found + below, below
     return found
 
 
@@ -228,15 +232,17 @@ def test_resume_while_the_run_is_alive_is_refused_and_a_killed_holder_releases_t
         while not list((tmp_path / "runs").glob("killme-*/checkpoints/state.json")):
             assert time.time() < deadline and proc.poll() is None
             time.sleep(0.02)
+        expected = min(os.cpu_count() or 1, len(CONFIG.figures) + 2) if (os.cpu_count() or 1) > 1 else 0
+        while len(workers := descendants(proc.pid)) < expected + bool(expected):  # + the fork server
+            assert time.time() < deadline and proc.poll() is None, workers  # the report's workers, started at once
+            time.sleep(0.02)
         proc.send_signal(signal.SIGSTOP)  # alive and holding the lock, however busy the machine is
-        workers = children(proc.pid)  # the report's pool, forked at the run's start
         (run_dir,) = (tmp_path / "runs").glob("killme-*")
         assert main(["resume", str(run_dir), "--no-progress"]) == 2
         assert f"{run_dir} is being written by another policysearch process (PID {proc.pid})" in capsys.readouterr().err
     finally:
         proc.kill()  # SIGKILL: the OS drops the lock with the process
         proc.wait()
-    assert len(workers) == min(os.cpu_count() or 1, len(CONFIG.figures) + 2) or (os.cpu_count() or 1) < 2
     deadline = time.time() + 30
     while any(alive(pid) for pid in workers):  # they die with the run, not linger waiting for work
         assert time.time() < deadline, f"report workers {[p for p in workers if alive(p)]} outlived the killed run"

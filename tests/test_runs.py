@@ -239,11 +239,14 @@ def test_a_forked_child_does_not_keep_the_run_lock(tmp_path):
     # the report's workers fork inside the lock; after a SIGKILL of the run they must not keep
     # the directory busy (an immediate resume takes the lock)
     read, write = os.pipe()
+    started_read, started_write = os.pipe()
     with locked_run_dir(tmp_path):
         pid = os.fork()
         if pid == 0:  # the child outlives the parent's hold of the lock
+            os.write(started_write, b"s")  # after the fork hooks ran
             os.read(read, 1)
             os._exit(0)
+        os.read(started_read, 1)
     try:
         with locked_run_dir(tmp_path):
             taken = True

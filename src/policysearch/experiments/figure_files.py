@@ -10,10 +10,10 @@ s, six figures in seconds).
 
 A pool of our own forks (instant) when the process runs no other thread, and spawns otherwise
 (forking a process with threads can deadlock the child). A pool that breaks (a killed worker)
-leaves its unfinished items to this process. A local run forks its pool at its start
-(``warm_pool``): the workers import matplotlib and scipy.stats at low priority while the run
-computes, and the overview and summary.md are made in them too, so the run's own process never
-imports the plotting stack (~1.5 s of a short run's critical path).
+leaves its unfinished items to this process. A local run starts its report workers at its start
+(``warm_pool``): they import matplotlib and scipy.stats while the run computes, and the overview
+and summary.md are made in them too, so the run's own process never imports the plotting stack
+(~2 s of a short run's critical path).
 """
 
 from __future__ import annotations
@@ -113,28 +113,38 @@ def _can_fork() -> bool:
     return "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
 
 
-def _die_with_parent(parent: int) -> None:
-    """End this worker when the run's process ends: a SIGKILLed run cannot shut its pool down,
-    and a forked worker waits for work forever (its siblings hold the task pipe open)."""
-    try:
-        import ctypes
+def _die_with(run: int) -> None:
+    """End this worker when the run's process ``run`` ends: a SIGKILLed run cannot shut its pool
+    down, and its workers would wait for work forever (a worker holds both ends of its task pipe,
+    and a fork server's workers keep the server alive)."""
+    def watch() -> None:
+        try:
+            import select
 
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG (Linux)
-    except (OSError, AttributeError):  # elsewhere: look for the parent once a second
-        def watch() -> None:
-            while os.getppid() == parent:
+            with open(os.pidfd_open(run), "rb", buffering=0) as handle:  # readable when the process ends (Linux)
+                select.select([handle], [], [])
+        except (AttributeError, OSError):  # no pidfd here: look once a second
+            while _alive(run):
                 threading.Event().wait(1.0)
-            os._exit(1)
-
-        threading.Thread(target=watch, daemon=True).start()
-    if os.getppid() != parent:  # it died before the signal was armed
         os._exit(1)
 
+    threading.Thread(target=watch, daemon=True).start()
 
-def _warm_worker(parent: int) -> None:
-    """A ``warm_pool`` worker's start: the report's imports, at low priority (the run computes
-    beside it); Ctrl-C is the run's to handle (it closes the pool)."""
-    _die_with_parent(parent)
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process took the number: ours is gone
+        return False
+    return True
+
+
+def _warm_worker(run: int) -> None:
+    """A ``warm_pool`` worker's start: low priority (the run computes beside it), the report's
+    imports (already done by the fork server that forked it); Ctrl-C is the run's to handle."""
+    _die_with(run)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         os.nice(10)
@@ -144,30 +154,66 @@ def _warm_worker(parent: int) -> None:
     importlib.import_module("scipy.stats")  # summary.md's tests; the figures need only scipy.special
 
 
-def warm_pool(n: int):
-    """A pool of ``n`` forked processes, started now, importing what the report draws with
-(~2 s: beside a run on one core, they use the others);
-    None where forking is unsafe (another thread runs) or unavailable, or for ``n < 2``
-    (``draw_all`` then makes its pool at report time). Close it with ``close_pool``."""
-    if n < 2 or not _can_fork():
-        return None
+# what a report worker imports, once, in multiprocessing's fork server; its workers are forked from it
+_PRELOAD = ["matplotlib.pyplot", "scipy.stats", "policysearch.experiments.report"]
+
+
+class WarmPool:
+    """``n`` report workers, started in the background at a run's start (``warm_pool``).
+
+    They are forked from multiprocessing's fork server, which imports matplotlib and scipy.stats
+    once for all of them (~2.5 s of one core, beside the run's loop on another) and stays for the
+    life of this process, so a second run starts its workers at once. Nothing of this process is
+    forked: its threads and its run-directory lock stay its own.
+    """
+
+    def __init__(self, n: int) -> None:
+        self._pool, self._thread = None, threading.Thread(target=self._start, args=(n,), daemon=True)
+        self._thread.start()
+
+    def _start(self, n: int) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, wait
+
+        try:
+            context = multiprocessing.get_context("forkserver")
+            context.set_forkserver_preload(_PRELOAD)  # used when the server starts (first use in this process)
+            pool = ProcessPoolExecutor(n, mp_context=context, initializer=_warm_worker, initargs=(os.getpid(),))
+            wait([pool.submit(int) for _ in range(n)])  # each submit starts a worker while none is idle
+            self._pool = pool
+        except Exception:  # no workers: the report makes its own pool, as without a warm one
+            self._pool = None
+
+    def executor(self):
+        """The started ``ProcessPoolExecutor``, waiting for it; None if it could not start."""
+        self._thread.join()
+        return self._pool
+
+    def close(self, wait: bool = True) -> None:
+        """Shut the workers down; ``wait=False`` (an interrupted run) stops them at once."""
+        pool = self.executor() if wait else self._pool
+        if pool is None:
+            return
+        if not wait:
+            for process in list(getattr(pool, "_processes", {}).values()):  # mid-item workers need not finish
+                process.terminate()
+        pool.shutdown(wait=wait, cancel_futures=True)
+
+
+def warm_pool(n: int) -> WarmPool | None:
+    """``n`` report workers starting now (``WarmPool``), or None for ``n < 2`` or where
+    multiprocessing has no fork server (``draw_all`` then makes its pool at report time)."""
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
 
-    pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork"), initializer=_warm_worker,
-                               initargs=(os.getpid(),))
-    pool.submit(int)  # forks all n workers now (the fork context starts them at the first task)
-    return pool
+    if n < 2 or "forkserver" not in multiprocessing.get_all_start_methods():
+        return None
+    return WarmPool(n)
 
 
-def close_pool(pool, wait: bool = True) -> None:
-    """Shut a ``warm_pool`` down; ``wait=False`` (an interrupted run) stops its workers at once."""
-    if pool is None:
-        return
-    if not wait:
-        for process in list(getattr(pool, "_processes", {}).values()):  # mid-import workers need not finish
-            process.terminate()
-    pool.shutdown(wait=wait, cancel_futures=True)
+def close_pool(pool: WarmPool | None, wait: bool = True) -> None:
+    """``pool.close(wait)``, for a pool that may be None."""
+    if pool is not None:
+        pool.close(wait)
 
 
 def _in_pool(items, n: int, results: list, done, pool=None) -> list[int]:
@@ -177,6 +223,7 @@ def _in_pool(items, n: int, results: list, done, pool=None) -> list[int]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
+    pool = pool.executor() if pool is not None else None
     own = pool is None
     if own:
         method = "fork" if _can_fork() else "spawn"
@@ -184,7 +231,7 @@ def _in_pool(items, n: int, results: list, done, pool=None) -> list[int]:
             importlib.import_module("scipy.special")
 
             _pyplot()
-        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(method), initializer=_die_with_parent,
+        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(method), initializer=_die_with,
                                    initargs=(os.getpid(),))
     left = set(range(len(items)))
     try:
