@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from policysearch._fastmath import mean
 from policysearch.errors import NonFiniteError
 from policysearch.experiments.config import ExperimentConfig, Setting
 from policysearch.experiments.function_table import table_settings
@@ -227,16 +228,9 @@ def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_diverge
     job.episodes += int(returns.shape[0])
     job.iteration += 1
     with np.errstate(over="ignore", invalid="ignore"):
-        rows.append((job.setting_index, job.repetition, it, job.episodes, _mean(returns),
-                     float(np.maximum.reduce(returns)), _mean(np.asarray(job.optimizer.std, dtype=float))))
+        rows.append((job.setting_index, job.repetition, it, job.episodes, mean(returns),
+                     float(np.maximum.reduce(returns)), mean(np.asarray(job.optimizer.std, dtype=float))))
     mark_done(job, setting)
-
-
-def _mean(values: np.ndarray) -> float:
-    """``float(values.mean())`` bit for bit (the same pairwise sum, one IEEE division), without
-    ``np.mean``'s Python layers: ~8 us of a ~200 us iteration."""
-    values = values.ravel()
-    return float(np.add.reduce(values)) / values.size if values.size else float("nan")
 
 
 def run_segment(work):

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from policysearch._fastmath import mean
+
 BASELINES = ("none", "mean", "optimal")
 NORMALIZATIONS = ("none", "gradient-norm", "standardize-returns")
 
@@ -36,7 +38,7 @@ def baseline(kind: str, scores: np.ndarray, returns: np.ndarray) -> float | np.n
     if kind == "none":
         return 0.0
     if kind == "mean":
-        return float(np.mean(returns))
+        return mean(returns)
     if kind != "optimal":
         raise ValueError(f"baseline must be one of {', '.join(map(repr, BASELINES))}; got {kind!r}")
     weight = scores**2
@@ -46,7 +48,7 @@ def baseline(kind: str, scores: np.ndarray, returns: np.ndarray) -> float | np.n
 
 def likelihood_ratio_gradient(scores: np.ndarray, returns: np.ndarray, b: float | np.ndarray) -> np.ndarray:
     """``(1/N) sum_i s_i (R_i - b)`` for ``scores (N, K)``, ``returns (N,)`` and ``b`` scalar or ``(K,)``: ``(K,)``."""
-    return np.mean(scores * (returns[:, None] - b), axis=0)
+    return mean(scores * (returns[:, None] - b), axis=0)
 
 
 def normalize_returns(kind: str, returns: np.ndarray) -> np.ndarray:
