@@ -132,19 +132,36 @@ class Episodes:
         """Steps taken per episode ``(N,)``."""
         return np.asarray(self.alive).sum(axis=1)
 
+    def __getstate__(self) -> dict:  # without check_episodes' cache: checkpoints stay their size
+        return {key: value for key, value in self.__dict__.items() if key != _CHECKED}
+
+
+_CHECKED = "_checked"  # where check_episodes keeps its result on the Episodes it checked
+
 
 def check_episodes(episodes, n: int | None = None):
     """Validated ``(observations (N,T,O), actions (N,T,A), rewards (N,T), alive (N,T) bool)``.
 
     Entries of steps that were not taken are set to 0 so that they cannot poison the sums.
-    Raises ``ValueError`` naming the field and the expected shape.
+    Raises ``ValueError`` naming the field and the expected shape. Checked once per ``Episodes``
+    (a learner's ``tell`` asks three times: a third of a cart-pole iteration's time): the result is
+    kept on the object, its arrays read-only, so every caller sees the same checked arrays.
     """
     if not isinstance(episodes, Episodes):
         raise ValueError(f"a step task's run() must return policysearch.tasks.Episodes, got {type(episodes).__name__}")
+    shape = np.shape(episodes.observations)
+    if len(shape) != 3 or shape[0] == 0 or (n is not None and shape[0] != n):
+        raise ValueError(f"observations must have shape ({n or 'N'}, T, O), got {shape}")
+    checked = episodes.__dict__.get(_CHECKED)
+    if checked is None:
+        checked = _checked_arrays(episodes)
+        object.__setattr__(episodes, _CHECKED, checked)  # frozen dataclass: a cache, not a field
+    return checked
+
+
+def _checked_arrays(episodes: Episodes) -> tuple:
     obs, actions = np.asarray(episodes.observations, float), np.asarray(episodes.actions, float)
     rewards, alive = np.asarray(episodes.rewards, float), np.asarray(episodes.alive)
-    if obs.ndim != 3 or obs.shape[0] == 0 or (n is not None and obs.shape[0] != n):
-        raise ValueError(f"observations must have shape ({n or 'N'}, T, O), got {obs.shape}")
     N, T = obs.shape[:2]
     for name, arr, ndim in (("actions", actions, 3), ("rewards", rewards, 2), ("alive", alive, 2)):
         if arr.ndim != ndim or arr.shape[:2] != (N, T):
@@ -156,7 +173,10 @@ def check_episodes(episodes, n: int | None = None):
             raise ValueError(f"{name} must have shape ({N},), got {np.shape(getattr(episodes, name))}")
     if np.any(np.asarray(episodes.terminated) & np.asarray(episodes.truncated)):
         raise ValueError("an episode cannot be both terminated (failed) and truncated (survived)")
-    if not (np.all(np.isfinite(obs[alive])) and np.all(np.isfinite(actions[alive]))):
-        raise ValueError("observations and actions of the steps taken must be finite")
     obs, actions = np.where(alive[..., None], obs, 0.0), np.where(alive[..., None], actions, 0.0)
-    return obs, actions, np.where(alive, rewards, 0.0), alive
+    if not (np.isfinite(obs).all() and np.isfinite(actions).all()):  # the steps not taken are 0 now
+        raise ValueError("observations and actions of the steps taken must be finite")
+    checked = (obs, actions, np.where(alive, rewards, 0.0), alive.copy())
+    for array in checked:
+        array.flags.writeable = False
+    return checked
