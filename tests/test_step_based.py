@@ -580,3 +580,22 @@ def test_cartpole_integration_enac_with_pybrain_defaults_balances():
     greedy = task.run(lambda obs, t: controller(learner.mean, obs), 200, rng)
     assert history[0] < -300 and np.mean(history[-5:]) > np.mean(history[:5]) + 100
     assert np.mean(greedy.returns >= -200) >= 0.9
+
+
+def test_episodes_are_checked_once_and_the_checked_arrays_are_read_only():
+    import pickle
+
+    from policysearch.tasks.base import check_episodes
+
+    alive = np.array([[True, True, False], [True, False, False]])
+    obs = np.where(alive[..., None], 1.0, np.nan)  # garbage after the end is zeroed, not an error
+    episodes = _episodes(obs, np.ones((2, 3, 1)), np.ones((2, 3)), alive, np.array([2.0, 1.0]))
+    first = check_episodes(episodes)
+    assert all(a is b for a, b in zip(check_episodes(episodes, 2), first))  # the same checked arrays
+    assert np.array_equal(first[0], np.where(alive[..., None], 1.0, 0.0)) and np.array_equal(first[2][1], [1, 0, 0])
+    with pytest.raises(ValueError, match="read-only"):
+        first[0][0, 0, 0] = 5.0  # a caller cannot change what the next one sees
+    with pytest.raises(ValueError, match=r"observations must have shape \(3, T, O\)"):
+        check_episodes(episodes, 3)  # the count is checked on every call
+    restored = pickle.loads(pickle.dumps(episodes))  # the cache is not part of the pickled state
+    assert "_checked" not in restored.__dict__ and np.array_equal(check_episodes(restored)[0], first[0])
