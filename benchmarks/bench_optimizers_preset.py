@@ -117,7 +117,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1, help="time each job this many times, keep the best")
     parser.add_argument("--only", choices=("main", "table"), default=None)
     args = parser.parse_args()
-    print(f"machine: {cpu_model()}, {os.cpu_count()} cores; Python {sys.version.split()[0]}, numpy {np.__version__}\n")
+    from policysearch.experiments.backends import pin_blas_threads
+
+    pin_blas_threads()  # as a processes worker runs: BLAS threads on these small matrices cost 2-20x (xNES d = 30)
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores; Python {sys.version.split()[0]}, numpy {np.__version__}; "
+          "one BLAS thread, as the runner's workers\n")
     config = check_settings(load_preset("optimizers"))
     settings = run_settings(config)
     n_main = len(config.settings)

@@ -75,6 +75,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from policysearch._fastmath import mean
 from policysearch._validation import check_choice, check_positive
 from policysearch.search.base import (
     array_or_none,
@@ -205,7 +206,7 @@ class PGPE:
         mean_return = (returns[: cfg.n_pairs] + returns[cfg.n_pairs :]) / 2 if cfg.symmetric else returns
         new_mu, new_sigma = mu, sigma
         if self.baseline is None:  # PyBrain: the first update only sets the baseline
-            new_baseline = float(np.mean(mean_return))
+            new_baseline = mean(mean_return)
         else:
             b = self.baseline
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -215,9 +216,9 @@ class PGPE:
                     mu_step, sigma_step = self._plain_steps(returns, m, b, eps, sigma)
                 new_mu = mu + cfg.learning_rate * (mu_step - cfg.weight_decay * mu * sigma)  # PyBrain wDecay
                 new_sigma = np.maximum(sigma + cfg.sigma_learning_rate * sigma_step, self.std_min)
-            new_baseline = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * float(np.mean(mean_return))
+            new_baseline = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * mean(mean_return)
         check_finite_state("PGPE", mean=new_mu, std=new_sigma, baseline=np.array(new_baseline))
-        self.distribution = DiagonalGaussian(new_mu, new_sigma)
+        self.distribution = DiagonalGaussian._trusted(new_mu, new_sigma)  # finite, and sigma >= std_min > 0
         self.baseline, self.best = new_baseline, m
         self.iteration += 1
         self._asked = self._eps = None
@@ -271,8 +272,8 @@ class PGPE:
         c = (plus + minus) / 2 - b
         c = np.divide(c, spread, out=np.zeros(n), where=np.full(n, spread > 0))
         c = np.where(c > 0, np.minimum(c, 1.0), 0.0)  # sigma follows only improvements (PyBrain)
-        mu_step = np.mean(fakt[:, None] * eps, axis=0)
-        sigma_step = np.mean(c[:, None] * (eps**2 - sigma**2) / sigma, axis=0)
+        mu_step = mean(fakt[:, None] * eps, axis=0)
+        sigma_step = mean(c[:, None] * (eps**2 - sigma**2) / sigma, axis=0)
         return mu_step, sigma_step
 
     def _plain_steps(self, returns, m, b, eps, sigma):
