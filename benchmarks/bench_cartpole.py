@@ -105,7 +105,7 @@ def first_calls() -> dict:
     return out
 
 
-def small_batches(w: np.ndarray, quick: bool) -> None:
+def small_batches(w: np.ndarray, quick: bool) -> dict:
     """The kernel against the numpy path per episode at small N (the issue's bars), and the compile cost."""
     kernel, numpy_path = CartPoleBalance(), CartPoleBalance()
     numpy_path.compiled = False
@@ -141,9 +141,10 @@ def small_batches(w: np.ndarray, quick: bool) -> None:
     print()
     for label, (first, second) in first_calls().items():
         print(f"Fresh process, {label}: first `evaluate` {first:.2f} s (numba import + kernel), second {second * 1e3:.2f} ms.")
+    return rows
 
 
-def step_based(w: np.ndarray, quick: bool) -> None:
+def step_based(w: np.ndarray, quick: bool) -> dict:
     """``run`` of a StepREINFORCE policy per episode, compiled against the numpy path."""
     compiled, numpy_path = CartPoleBalance(), CartPoleBalance()
     numpy_path.compiled = False
@@ -168,6 +169,15 @@ def step_based(w: np.ndarray, quick: bool) -> None:
     print("|---:|---:|---:|---:|")
     for n, (k, p) in rows.items():
         print(f"| {n:,} | {k * 1e3:.4f} | {p * 1e3:.4f} | {p / k:,.1f}x |")
+    return rows
+
+
+def summary_line(small: dict, steps: dict) -> str:
+    """The ``result:`` line of run_all.py: the issue's bars and the step-based speed-up."""
+    ratio, one = small[2][0] / small[1000][0], small[1][0] * 1e3
+    return (f"result: evaluate N=2 {ratio:.1f}x N=1000 per episode (bar <= 5x), N=1 {one:.3f} ms = "
+            f"{PYBRAIN_MS / one:,.0f}x faster than PyBrain (bar >= 20x); step-based run compiled vs numpy: "
+            + ", ".join(f"N={n:,} {p / k:,.0f}x" for n, (k, p) in steps.items()))
 
 
 def main(argv=None) -> int:
@@ -234,8 +244,8 @@ def main(argv=None) -> int:
     print()
     print(f"evaluate (compiled) vs gymnasium.make loop at 1,000 episodes: {speedup:,.0f}x "
           f"(target >= 50x: {'met' if speedup >= 50 else 'NOT met'}); vs the unwrapped env: {t_raw / t_eval[n]:,.0f}x.")
-    small_batches(w, args.quick)
-    step_based(w, args.quick)
+    small = small_batches(w, args.quick)
+    print("\n" + summary_line(small, step_based(w, args.quick)))
     return 0
 
 

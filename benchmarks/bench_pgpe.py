@@ -100,6 +100,7 @@ def main(argv=None) -> None:
     print(f"\nSphere d = 10, evaluations to f < {TARGET:g} (best sample of an update), budget {SPHERE_BUDGET:,}\n")
     print("| update | 1 pair per update | 5 pairs per update | 5 pairs / 1 pair (medians) |")
     print("|---|---|---|---|")
+    ratios = {}
     for update in UPDATES:
         counts = {k: [sphere_run(update, s, k) for s in seeds] for k in (1, 5)}
         cells, medians = [], []
@@ -108,6 +109,9 @@ def main(argv=None) -> None:
             cells.append((cell(reached, "{:.0f}") if reached else "-") + f" ({len(reached)}/{len(counts[k])})")
             medians.append(np.median([np.inf if c is None else c for c in counts[k]]))
         print(f"| {update} | {cells[0]} | {cells[1]} | {medians[1] / medians[0]:.2f} |", flush=True)
+        ratios[update] = medians[1] / medians[0]
+    print("\nresult: sphere d = 10, evaluations to target of 5 pairs / 1 pair per update (medians; bar <= 1): "
+          + ", ".join(f"{update} {ratio:.2f}" for update, ratio in ratios.items()))
     print(f"\n{time.perf_counter() - start:.0f} s", file=sys.stderr)
 
 
