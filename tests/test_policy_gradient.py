@@ -152,3 +152,62 @@ def test_divergence_is_reported_not_silent():
     thetas = opt.ask(np.random.default_rng(0))
     with pytest.raises(NonFiniteError, match="diverged"):
         opt.tell(thetas, sphere(thetas) * 1e10)
+
+
+@pytest.mark.parametrize("options", [
+    {"baseline": "mean"},
+    {"baseline": "none", "learning_rate": 0.4},
+    {"baseline": "mean", "learn_std": True, "std_learning_rate": 0.3, "std_min": 0.05, "max_std_change": 0.1},
+    {"baseline": "mean", "learn_std": True, "std_parameterization": "log", "std_min": 0.05, "max_std_change": 0.1},
+    {"baseline": "mean", "natural": True, "learn_std": True, "std_parameterization": "log", "learning_rate": 0.04},
+    {"baseline": "mean", "natural": True, "learn_std": True, "learning_rate": 0.04},
+    {"baseline": "optimal"},  # not batched: one tell each
+    {"baseline": "mean", "normalize": "gradient-norm"},  # not batched either
+])
+def test_tell_many_equals_one_tell_after_the_other_bit_for_bit(options):
+    # the runner tells a setting's repetitions in one batch (jobs._tell_all): the numbers must not move
+    from policysearch.search.policy_gradient import PolicyGradient
+
+    def fleet():
+        return [PolicyGradient(np.full(10, 0.5 * r), 5.0, n_samples=50, **options) for r in range(6)]
+
+    alone, together = fleet(), fleet()
+    rngs = [np.random.default_rng(r) for r in range(6)], [np.random.default_rng(r) for r in range(6)]
+    task, failed = BallThrow(), [False] * 6  # a repetition whose update diverges is left out from then on
+    for _ in range(8):
+        live = [k for k in range(6) if not failed[k]]
+        asked = [alone[k].ask(rngs[0][k]) for k in live]
+        returns = [task.evaluate(t, None) for t in asked]
+        expected = []
+        for k, t, r in zip(live, asked, returns):
+            try:
+                alone[k].tell(t, r)
+                expected.append(None)
+            except NonFiniteError as exc:
+                expected.append(str(exc))
+        asked_too = [together[k].ask(rngs[1][k]) for k in live]
+        got = PolicyGradient.tell_many([together[k] for k in live], asked_too, returns)
+        assert [None if g is None else str(g) for g in got] == expected
+        for k, e in zip(live, expected):
+            failed[k] = e is not None
+    for a, b in zip(alone, together):
+        assert np.array_equal(a.mean, b.mean) and np.array_equal(a.std, b.std) and a.iteration == b.iteration
+        assert a.last_gradient is None and b.last_gradient is None or np.array_equal(a.last_gradient, b.last_gradient)
+    assert sum(a.iteration for a in alone) > 6  # the comparison covered updates, not only failures
+
+
+def test_tell_many_hands_back_each_repetitions_own_error():
+    from policysearch.errors import NonFiniteError
+    from policysearch.search.policy_gradient import PolicyGradient
+
+    opts = [PolicyGradient(np.zeros(3), 1.0, n_samples=4, baseline="mean") for _ in range(3)]
+    rng = np.random.default_rng(0)
+    asked = [opt.ask(rng) for opt in opts]
+    returns = [np.ones(4), np.array([1.0, np.nan, 2.0, 3.0]), np.array([1e308, -1e308, 1e308, -1e308])]
+    before = [opt.mean for opt in opts]
+    outcomes = PolicyGradient.tell_many(opts, asked, returns)
+    assert outcomes[0] is None and opts[0].iteration == 1
+    assert isinstance(outcomes[1], NonFiniteError) and "NaN or infinite" in str(outcomes[1])  # the returns
+    assert isinstance(outcomes[2], NonFiniteError) and "diverged" in str(outcomes[2])  # the update overflowed
+    for k in (1, 2):  # untouched, as after the tell that raised
+        assert opts[k].iteration == 0 and np.array_equal(opts[k].mean, before[k])

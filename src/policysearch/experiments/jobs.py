@@ -148,21 +148,41 @@ def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seed
             _step_iterations(group, settings, task, rows, on_divergence)
         for task, items in batches.values():
             returns = evaluate(task, np.concatenate([t for _, t, _ in items]), np.concatenate([z for _, _, z in items]))
-            start = 0
-            for job, thetas, _ in items:
-                mine = returns[start : start + thetas.shape[0]]
-                start += thetas.shape[0]
-                s = settings[job.setting_index]
-
-                def tell(job=job, s=s, thetas=thetas, mine=mine):
-                    learning, reported = learning_and_reported(mine)
-                    _keep_best(job, thetas, reported)
-                    if not _reached(job, s, reported):
-                        job.optimizer.tell(thetas, learning)
-                    return reported
-
-                _finish_iteration(job, s, tell, rows, on_divergence)
+            edges = np.cumsum([0] + [t.shape[0] for _, t, _ in items])
+            _tell_all([(job, thetas, returns[a:b]) for (job, thetas, _), a, b in zip(items, edges[:-1], edges[1:])],
+                      settings, rows, on_divergence)
     return rows
+
+
+def _tell_all(told: list, settings, rows: list, on_divergence: str) -> None:
+    """Each job's evaluated samples ``(job, thetas, returns)`` told to its optimizer, as one
+    ``tell`` after the other; a setting's repetitions whose optimizer class has ``tell_many``
+    (the policy gradient) in one batched update, with the same numbers."""
+    prepared, batchable = [], {}
+    for job, thetas, mine in told:
+        learning, reported = learning_and_reported(mine)
+        _keep_best(job, thetas, reported)
+        tells = not _reached(job, settings[job.setting_index], reported)
+        prepared.append((job, thetas, learning, reported, tells))
+        if tells and callable(getattr(type(job.optimizer), "tell_many", None)):
+            batchable.setdefault(job.setting_index, []).append(len(prepared) - 1)
+    outcomes = {}  # prepared index -> None or the exception its tell raised
+    for members in batchable.values():
+        if len(members) > 1:
+            group = [prepared[i] for i in members]
+            results = type(group[0][0].optimizer).tell_many([p[0].optimizer for p in group], [p[1] for p in group],
+                                                            [p[2] for p in group])
+            outcomes.update(zip(members, results))
+    for i, (job, thetas, learning, reported, tells) in enumerate(prepared):
+        def update(job=job, thetas=thetas, learning=learning, reported=reported, tells=tells, i=i):
+            if i in outcomes:
+                if outcomes[i] is not None:
+                    raise outcomes[i]
+            elif tells:
+                job.optimizer.tell(thetas, learning)
+            return reported
+
+        _finish_iteration(job, settings[job.setting_index], update, rows, on_divergence)
 
 
 def _keep_best(job: Job, thetas: np.ndarray, reported: np.ndarray) -> None:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from policysearch._fastmath import mean as fast_mean
 from policysearch._validation import check_choice, check_positive
 from policysearch.search.base import (
     check_finite_state,
@@ -110,15 +111,7 @@ class PolicyGradient:
         """Estimated (natural) gradient ``(d,)`` or, with a learned std, ``(2d,)`` [mean; std part]."""
         cfg, dist = self.config, self.distribution
         returns = normalize_returns(cfg.normalize, returns)
-        thetas = dist._check(thetas)
-        diff = thetas - dist.mean  # the scores' arithmetic as DiagonalGaussian.score_* does it
-        scores = diff / dist.std**2
-        if cfg.learn_std:
-            if cfg.std_parameterization == "std":
-                std_score = (diff**2 - dist.std**2) / dist.std**3
-            else:
-                std_score = (diff / dist.std) ** 2 - 1.0
-            scores = np.hstack([scores, std_score])
+        scores = _scores(cfg, dist._check(thetas) - dist.mean, dist.std)
         grad = likelihood_ratio_gradient(scores, returns, baseline(cfg.baseline, scores, returns))
         if cfg.natural:
             fisher = dist.fisher_diagonal(cfg.std_parameterization)
@@ -128,27 +121,64 @@ class PolicyGradient:
     def tell(self, thetas, returns) -> None:
         """Ascend the gradient estimated from the returns ``(N,)`` of the asked ``thetas (N, d)``."""
         thetas, returns = checked_tell(self._asked, thetas, returns, self.config)
-        cfg, d = self.config, self.distribution.dim
-        old_mean, old_std = self.distribution.mean, self.distribution.std
         with np.errstate(over="ignore", invalid="ignore"):
             grad = self.gradient(thetas, returns)
-            mean = old_mean + cfg.learning_rate * grad[:d]
-            std = old_std
-            if cfg.learn_std:
-                rate = cfg.std_learning_rate or cfg.learning_rate
-                if cfg.std_parameterization == "std":
-                    std = old_std + rate * grad[d:]
-                else:
-                    std = old_std * np.exp(rate * grad[d:])
-                if cfg.max_std_change is not None:  # trust region on exploration: raw returns span 1e5..1e1
-                    cap = np.exp(cfg.max_std_change)
-                    std = np.clip(std, old_std / cap, old_std * cap)
-                std = np.maximum(std, cfg.std_min)
+            mean, std = _step(self.config, self.distribution.mean, self.distribution.std, grad)
+        self._accept(mean, std, grad)
+
+    def _accept(self, mean: np.ndarray, std: np.ndarray, grad: np.ndarray) -> None:
         check_finite_state("PolicyGradient", mean=mean, std=std)
         self.distribution = DiagonalGaussian._trusted(mean, np.broadcast_to(std, mean.shape).copy())
         self.last_gradient = grad
         self.iteration += 1
         self._asked = None
+
+    @staticmethod
+    def tell_many(optimizers: list, thetas: list, returns: list) -> list:
+        """``[opt.tell(t, r) ...]`` for optimizers of one config and dimension (a setting's
+        repetitions), bit for bit, with their updates computed as one batch: a repetition's
+        ``tell`` is ~100 us of numpy calls on 50 x 10 arrays. Returns each one's outcome: None,
+        or the exception its ``tell`` raised (its state then unchanged, as after that ``tell``)."""
+        outcomes, ready = [None] * len(optimizers), []
+        for k, (opt, t, r) in enumerate(zip(optimizers, thetas, returns)):
+            try:
+                ready.append((k, *checked_tell(opt._asked, t, r, opt.config)))
+            except Exception as exc:  # noqa: BLE001  (handed back: the caller raises it for that repetition)
+                outcomes[k] = exc
+        if not ready:
+            return outcomes
+        cfg, first = optimizers[0].config, optimizers[ready[0][0]].distribution
+        if cfg.normalize != "none" or cfg.baseline == "optimal" or (2 if cfg.learn_std else 1) * first.dim < 2:
+            batched = False  # these reduce differently in a batch (norms, products): one tell each
+        else:
+            batched = all(optimizers[k].config == cfg and optimizers[k].distribution.dim == first.dim
+                          and t.shape == ready[0][1].shape for k, t, _ in ready)
+        if not batched:
+            for k, t, r in ready:
+                try:
+                    optimizers[k].tell(t, r)
+                except Exception as exc:  # noqa: BLE001
+                    outcomes[k] = exc
+            return outcomes
+        n = ready[0][1].shape[0]
+        means = np.stack([optimizers[k].distribution.mean for k, _, _ in ready])  # (R, d)
+        stds = np.stack([optimizers[k].distribution.std for k, _, _ in ready])
+        thetas_ = np.stack([t for _, t, _ in ready])  # (R, N, d)
+        returns_ = np.stack([r for _, _, r in ready])  # (R, N)
+        with np.errstate(over="ignore", invalid="ignore"):
+            scores = _scores(cfg, thetas_ - means[:, None, :], stds[:, None, :])  # (R, N, K)
+            b = np.add.reduce(returns_, axis=1) / n if cfg.baseline == "mean" else np.zeros(len(ready))
+            grads = fast_mean(scores * (returns_[:, :, None] - b[:, None, None]), axis=1)  # (R, K), as likelihood_ratio_gradient
+            if cfg.natural:
+                std_part = 2.0 / stds**2 if cfg.std_parameterization == "std" else np.full(stds.shape, 2.0)
+                grads = grads / np.concatenate([1.0 / stds**2, std_part], axis=1)[:, : grads.shape[1]]
+            new_means, new_stds = _step(cfg, means, stds, grads)
+        for row, (k, _, _) in enumerate(ready):
+            try:
+                optimizers[k]._accept(new_means[row].copy(), new_stds[row], grads[row].copy())
+            except Exception as exc:  # noqa: BLE001
+                outcomes[k] = exc
+        return outcomes
 
     def state_dict(self) -> dict:
         return saved_state(self, mean=self.distribution.mean, std=self.distribution.std, asked=self._asked)
@@ -158,3 +188,33 @@ class PolicyGradient:
         opt = cls(state["mean"], state["std"], PolicyGradientConfig(**state["config"]))
         restore_progress(opt, state, "asked")
         return opt
+
+
+def _scores(cfg: PolicyGradientConfig, diff: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """``grad log pi`` per sample ``(..., N, d or 2d)`` from ``diff = theta - mu`` and ``sigma``
+    (broadcast against it), with ``DiagonalGaussian.score_*``'s arithmetic."""
+    scores = diff / std**2
+    if not cfg.learn_std:
+        return scores
+    if cfg.std_parameterization == "std":
+        std_score = (diff**2 - std**2) / std**3
+    else:
+        std_score = (diff / std) ** 2 - 1.0
+    return np.concatenate([scores, std_score], axis=-1)
+
+
+def _step(cfg: PolicyGradientConfig, mean: np.ndarray, std: np.ndarray, grad: np.ndarray):
+    """The ascent step ``(new mean, new std)`` along ``grad (..., d or 2d)`` from ``mean``, ``std (..., d)``."""
+    d = mean.shape[-1]
+    new_mean, new_std = mean + cfg.learning_rate * grad[..., :d], std
+    if cfg.learn_std:
+        rate = cfg.std_learning_rate or cfg.learning_rate
+        if cfg.std_parameterization == "std":
+            new_std = std + rate * grad[..., d:]
+        else:
+            new_std = std * np.exp(rate * grad[..., d:])
+        if cfg.max_std_change is not None:  # trust region on exploration: raw returns span 1e5..1e1
+            cap = np.exp(cfg.max_std_change)
+            new_std = np.clip(new_std, std / cap, std * cap)
+        new_std = np.maximum(new_std, cfg.std_min)
+    return new_mean, new_std
