@@ -160,18 +160,19 @@ class PolicyGradient:
                 except Exception as exc:  # noqa: BLE001
                     outcomes[k] = exc
             return outcomes
-        n = ready[0][1].shape[0]
         means = np.stack([optimizers[k].distribution.mean for k, _, _ in ready])  # (R, d)
         stds = np.stack([optimizers[k].distribution.std for k, _, _ in ready])
         thetas_ = np.stack([t for _, t, _ in ready])  # (R, N, d)
         returns_ = np.stack([r for _, _, r in ready])  # (R, N)
         with np.errstate(over="ignore", invalid="ignore"):
             scores = _scores(cfg, thetas_ - means[:, None, :], stds[:, None, :])  # (R, N, K)
-            b = np.add.reduce(returns_, axis=1) / n if cfg.baseline == "mean" else np.zeros(len(ready))
-            grads = fast_mean(scores * (returns_[:, :, None] - b[:, None, None]), axis=1)  # (R, K), as likelihood_ratio_gradient
+            b = fast_mean(returns_, axis=1) if cfg.baseline == "mean" else np.zeros(len(ready))  # baseline()
+            # (R, K): likelihood_ratio_gradient's mean over the samples, row by row
+            grads = fast_mean(scores * (returns_[:, :, None] - b[:, None, None]), axis=1)
             if cfg.natural:
-                std_part = 2.0 / stds**2 if cfg.std_parameterization == "std" else np.full(stds.shape, 2.0)
-                grads = grads / np.concatenate([1.0 / stds**2, std_part], axis=1)[:, : grads.shape[1]]
+                parts = cfg.std_parameterization
+                fisher = np.stack([optimizers[k].distribution.fisher_diagonal(parts) for k, _, _ in ready])
+                grads = grads / fisher[:, : grads.shape[1]]
             new_means, new_stds = _step(cfg, means, stds, grads)
         for row, (k, _, _) in enumerate(ready):
             try:
