@@ -15,8 +15,8 @@ from dataclasses import replace
 import gymnasium
 import numpy as np
 import pytest
+from cartpole_helpers import plain_numpy_is_libm
 
-import policysearch.policies.controllers as controllers_module
 import policysearch.tasks.cartpole as cartpole_module
 from policysearch.policies.controllers import LinearController, MLPController
 from policysearch.tasks.cartpole import (
@@ -47,30 +47,6 @@ CONTROLLERS = {
     "mlp": MLPController(4, 3, 1, bias=False),
 }
 HUGE = 1.7e308  # weights this large overflow the controller output within an episode (-> return -inf)
-
-
-class _LibmNumpy:
-    """numpy, except that ``sin``, ``cos`` and ``tanh`` are libm's, the functions the kernel calls."""
-
-    sin = staticmethod(np.vectorize(math.sin, otypes=[float]))
-    cos = staticmethod(np.vectorize(math.cos, otypes=[float]))
-    tanh = staticmethod(np.vectorize(math.tanh, otypes=[float]))
-
-    def __getattr__(self, name):
-        return getattr(np, name)
-
-
-@pytest.fixture
-def libm_numpy(monkeypatch):
-    """The numpy path (cart-pole physics and controllers) with libm's sin, cos and tanh."""
-    proxy = _LibmNumpy()
-    monkeypatch.setattr(cartpole_module, "np", proxy)
-    monkeypatch.setattr(controllers_module, "np", proxy)
-
-
-def _numpy_trig_is_libm() -> bool:
-    x = np.random.default_rng(0).uniform(-3.0, 3.0, 20_000)
-    return np.array_equal(np.sin(x), [math.sin(v) for v in x]) and np.array_equal(np.cos(x), [math.cos(v) for v in x])
 
 
 def _reference(ctrl, thetas, initial, cfg):
@@ -175,7 +151,7 @@ def test_diverging_and_saturating_controllers_by_hand(libm_numpy):
 
 
 # ---- numpy as it is -------------------------------------------------------------------------------------------
-@pytest.mark.skipif(not _numpy_trig_is_libm(), reason="numpy's sin/cos are not libm's on this machine (AVX-512?)")
+@plain_numpy_is_libm
 @pytest.mark.parametrize("cfg", [CFG, COMPAT], ids=["correct", "compat"])
 def test_linear_kernel_equals_plain_numpy_bit_for_bit(cfg):
     rng = np.random.default_rng(21)
@@ -203,7 +179,7 @@ def test_mlp_kernel_agrees_with_plain_numpy_to_rounding(cfg):
     np.testing.assert_allclose(final, ref_final, rtol=1e-5, atol=1e-9)
 
 
-@pytest.mark.skipif(not _numpy_trig_is_libm(), reason="numpy's sin/cos are not libm's on this machine (AVX-512?)")
+@plain_numpy_is_libm
 @pytest.mark.parametrize("cfg", [CFG, COMPAT], ids=["correct", "compat"])
 def test_evaluate_seeded_equals_the_gym_env_with_the_same_seeds(cfg):
     ctrl = LinearController(4, 1, bias=True)

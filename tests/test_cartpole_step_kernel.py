@@ -7,13 +7,10 @@ its draws bit for bit on any machine; the comparisons with numpy as it is follow
 linear controllers where numpy's ``sin``/``cos`` are libm's, and for an MLP to rounding.
 """
 
-import math
-
 import numpy as np
 import pytest
+from cartpole_helpers import plain_numpy_is_libm
 
-import policysearch.policies.controllers as controllers_module
-import policysearch.tasks.cartpole as cartpole_module
 import policysearch.tasks.cartpole_steps as cartpole_steps
 from policysearch.policies import GaussianActionNoise, LinearController, StochasticPolicy
 from policysearch.policies.controllers import MLPController
@@ -27,34 +24,6 @@ FIELDS = ("observations", "actions", "rewards", "alive", "terminated", "truncate
 EXPLORERS = {"gaussian": lambda std: GaussianActionNoise(1, std)}
 EXPLORERS.update({f"held-{p}-{kind}": (lambda std, p=p, kind=kind: HeldActionNoise(1, std, p=p, score=kind))
                   for p in (1.0, 0.5, 0.25, 0.125) for kind in HELD_SCORES})
-
-
-class _LibmNumpy:
-    """numpy, except that ``sin``, ``cos`` and ``tanh`` are libm's, the functions the kernel calls."""
-
-    sin = staticmethod(np.vectorize(math.sin, otypes=[float]))
-    cos = staticmethod(np.vectorize(math.cos, otypes=[float]))
-    tanh = staticmethod(np.vectorize(math.tanh, otypes=[float]))
-
-    def __getattr__(self, name):
-        return getattr(np, name)
-
-
-@pytest.fixture
-def libm_numpy(monkeypatch):
-    """The numpy path (cart-pole physics and controllers) with libm's sin, cos and tanh."""
-    proxy = _LibmNumpy()
-    monkeypatch.setattr(cartpole_module, "np", proxy)
-    monkeypatch.setattr(controllers_module, "np", proxy)
-
-
-def _numpy_trig_is_libm() -> bool:
-    x = np.random.default_rng(0).uniform(-3.0, 3.0, 20_000)
-    return np.array_equal(np.sin(x), [math.sin(v) for v in x]) and np.array_equal(np.cos(x), [math.cos(v) for v in x])
-
-
-plain_numpy_is_libm = pytest.mark.skipif(not _numpy_trig_is_libm(),
-                                         reason="numpy's sin/cos are not libm's on this machine (AVX-512?)")
 
 
 def _tasks(cfg=CFG):

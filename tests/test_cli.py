@@ -38,6 +38,16 @@ def test_parsing_imports_no_heavy_module():
     assert out.strip().splitlines()[-1] == "[]"
 
 
+def test_one_optimizer_imports_neither_scipy_optimize_nor_matplotlib():
+    # policysearch.search's names import on first use: a run of the policy gradient (hw5) needs
+    # neither REPS's scipy.optimize nor CMA-ES's scipy.linalg, and its process no plotting stack
+    code = ("import sys; from policysearch.search import PolicyGradient; import policysearch.experiments as e; "
+            "e.run; print(sorted(m for m in ('scipy.optimize', 'scipy.linalg', 'scipy.stats', 'matplotlib') "
+            "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
+
+
 def test_version_flag_and_version_in_config(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["--version"])

@@ -4,7 +4,7 @@ Names are imported on first use, so ``policysearch --help`` does not pay for num
 neighbours (scipy, matplotlib, gymnasium).
 """
 
-import importlib
+from policysearch._lazy import lazy_exports
 
 _EXPORTS = {
     "ExperimentConfig": "config",
@@ -22,13 +22,4 @@ _EXPORTS = {
 }
 
 __all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name: str):
-    if name not in _EXPORTS:
-        raise AttributeError(f"module 'policysearch.experiments' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"policysearch.experiments.{_EXPORTS[name]}"), name)
-
-
-def __dir__():
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, {name: f"{__name__}.{module}" for name, module in _EXPORTS.items()})

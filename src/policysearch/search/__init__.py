@@ -8,7 +8,7 @@ and scipy.optimize (~0.8 s), which a run of one optimizer, or the CLI, need not 
 
 from __future__ import annotations
 
-import importlib
+from policysearch._lazy import lazy_exports
 
 _WHERE = {
     "CMAES": "policysearch.search.cmaes",
@@ -47,15 +47,4 @@ _WHERE = {
 }
 
 __all__ = sorted(_WHERE)
-
-
-def __getattr__(name: str):
-    if name not in _WHERE:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_WHERE[name]), name)
-    globals()[name] = value  # later lookups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_WHERE))
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE)
