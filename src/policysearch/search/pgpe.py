@@ -211,17 +211,75 @@ class PGPE:
             b = self.baseline
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 if cfg.symmetric:
-                    mu_step, sigma_step = self._symmetric_steps(returns, m, b, eps, sigma)
+                    steps = _symmetric_steps(cfg.n_pairs, returns[None], np.array([m]), np.array([b]), eps[None],
+                                             sigma[None])
+                    mu_step, sigma_step = steps[0][0], steps[1][0]
                 else:
                     mu_step, sigma_step = self._plain_steps(returns, m, b, eps, sigma)
-                new_mu = mu + cfg.learning_rate * (mu_step - cfg.weight_decay * mu * sigma)  # PyBrain wDecay
-                new_sigma = np.maximum(sigma + cfg.sigma_learning_rate * sigma_step, self.std_min)
+                new_mu, new_sigma = self._stepped(mu, sigma, mu_step, sigma_step)
             new_baseline = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * mean(mean_return)
+        self._accept(new_mu, new_sigma, new_baseline, m)
+
+    def _stepped(self, mu, sigma, mu_step, sigma_step):
+        """PyBrain's update of ``mu`` and ``sigma`` ``(..., d)`` by the steps (with its wDecay), sigma floored."""
+        cfg = self.config
+        new_mu = mu + cfg.learning_rate * (mu_step - cfg.weight_decay * mu * sigma)  # PyBrain wDecay
+        return new_mu, np.maximum(sigma + cfg.sigma_learning_rate * sigma_step, self.std_min)
+
+    def _accept(self, new_mu, new_sigma, new_baseline: float, best: float) -> None:
         check_finite_state("PGPE", mean=new_mu, std=new_sigma, baseline=np.array(new_baseline))
         self.distribution = DiagonalGaussian._trusted(new_mu, new_sigma)  # finite, and sigma >= std_min > 0
-        self.baseline, self.best = new_baseline, m
+        self.baseline, self.best = float(new_baseline), best
         self.iteration += 1
         self._asked = self._eps = None
+
+    @staticmethod
+    def tell_many(optimizers: list, thetas: list, returns: list) -> list:
+        """``[opt.tell(t, r) ...]`` for optimizers of one config and dimension (a setting's
+        repetitions), bit for bit, their PyBrain symmetric updates computed as one batch (a
+        two-sample update is ~150 us of numpy calls). Returns each one's outcome: None, or the
+        exception its ``tell`` raised (its state then unchanged)."""
+        outcomes, ready = [None] * len(optimizers), []
+        for k, (opt, t, r) in enumerate(zip(optimizers, thetas, returns)):
+            try:
+                t, r = checked_tell(opt._asked, t, r, opt.config)
+            except Exception as exc:  # noqa: BLE001  (handed back: the caller raises it for that repetition)
+                outcomes[k] = exc
+                continue
+            ready.append((k, t, r))
+        cfg = optimizers[0].config
+        batch = [(k, t, r) for k, t, r in ready if optimizers[k].baseline is not None and optimizers[k].config == cfg
+                 and optimizers[k].distribution.dim == optimizers[ready[0][0]].distribution.dim]
+        if cfg.update != "pybrain" or not cfg.symmetric or len(batch) < 2 or optimizers[batch[0][0]].distribution.dim < 2:
+            batch = []  # one tell each: the first update (baselines), and what reduces differently in a batch
+        for k, t, r in ready:
+            if not any(k == j for j, _, _ in batch):
+                try:
+                    optimizers[k].tell(t, r)
+                except Exception as exc:  # noqa: BLE001
+                    outcomes[k] = exc
+        if not batch:
+            return outcomes
+        opts = [optimizers[k] for k, _, _ in batch]
+        returns_ = np.stack([r for _, _, r in batch])  # (R, 2 n_pairs)
+        mus, sigmas = np.stack([o.distribution.mean for o in opts]), np.stack([o.distribution.std for o in opts])
+        tops = np.max(returns_, axis=1)
+        best = np.maximum(np.array([o.best for o in opts]), tops)  # best is set after the first update
+        b = np.array([o.baseline for o in opts])
+        n = cfg.n_pairs
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            mu_steps, sigma_steps = _symmetric_steps(n, returns_, best, b, np.stack([o._eps for o in opts]), sigmas)
+            floors = np.stack([o.std_min for o in opts])
+            new_mus = mus + cfg.learning_rate * (mu_steps - cfg.weight_decay * mus * sigmas)  # as _stepped
+            new_sigmas = np.maximum(sigmas + cfg.sigma_learning_rate * sigma_steps, floors)
+        new_baselines = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * mean((returns_[:, :n] + returns_[:, n:]) / 2, axis=1)
+        for row, (k, _, _) in enumerate(batch):
+            try:
+                optimizers[k]._accept(new_mus[row].copy(), new_sigmas[row].copy(), float(new_baselines[row]),
+                                      float(best[row]))
+            except Exception as exc:  # noqa: BLE001
+                outcomes[k] = exc
+        return outcomes
 
     def _tell_normalized(self, returns) -> None:
         """``update="normalized"`` (module docstring): centred ranks, a step of ``step_size`` sigma along
@@ -261,21 +319,6 @@ class PGPE:
         damping = 0.5 * (1 + 2 * max(0.0, np.sqrt((n - 1) / (d + 1)) - 1) + c)
         return c, damping if self.config.damping is None else self.config.damping
 
-    def _symmetric_steps(self, returns, m, b, eps, sigma):
-        """Per-pair mean and sigma steps of symmetric PGPE (PyBrain ``pgpe.py``), averaged; ``(d,)`` each."""
-        n = self.config.n_pairs
-        plus, minus = returns[:n], returns[n:]
-        denom = 2 * m - plus - minus  # >= |r+ - r-| because m >= r+, r-
-        ok = (plus != minus) & (denom > 0)
-        fakt = np.clip(np.divide(plus - minus, denom, out=np.zeros(n), where=ok), -1.0, 1.0)
-        spread = m - b  # >= 0: b is an average of returns <= m
-        c = (plus + minus) / 2 - b
-        c = np.divide(c, spread, out=np.zeros(n), where=np.full(n, spread > 0))
-        c = np.where(c > 0, np.minimum(c, 1.0), 0.0)  # sigma follows only improvements (PyBrain)
-        mu_step = mean(fakt[:, None] * eps, axis=0)
-        sigma_step = mean(c[:, None] * (eps**2 - sigma**2) / sigma, axis=0)
-        return mu_step, sigma_step
-
     def _plain_steps(self, returns, m, b, eps, sigma):
         """Plain PGPE ([SOG10]) with step sizes proportional to sigma^2 and normalised returns; ``(d,)`` each."""
         centred = returns - b
@@ -302,3 +345,20 @@ class PGPE:
             raise ValueError('PGPE state with update="normalized" lacks its CSA path')
         restore_progress(opt, state, "asked", "eps")
         return opt
+
+
+def _symmetric_steps(n: int, returns: np.ndarray, m: np.ndarray, b: np.ndarray, eps: np.ndarray, sigma: np.ndarray):
+    """Per-pair mean and sigma steps of symmetric PGPE (PyBrain ``pgpe.py``), averaged over the pairs,
+    for ``R`` optimizers at once: ``returns (R, 2n)`` (the ``mu + eps`` half first), best returns
+    ``m (R,)``, baselines ``b (R,)``, ``eps (R, n, d)``, ``sigma (R, d)``; ``(R, d)`` each."""
+    plus, minus = returns[:, :n], returns[:, n:]
+    denom = 2 * m[:, None] - plus - minus  # >= |r+ - r-| because m >= r+, r-
+    ok = (plus != minus) & (denom > 0)
+    fakt = np.clip(np.divide(plus - minus, denom, out=np.zeros(plus.shape), where=ok), -1.0, 1.0)
+    spread = m - b  # >= 0: b is an average of returns <= m
+    c = (plus + minus) / 2 - b[:, None]
+    c = np.divide(c, spread[:, None], out=np.zeros(c.shape), where=np.broadcast_to((spread > 0)[:, None], c.shape))
+    c = np.where(c > 0, np.minimum(c, 1.0), 0.0)  # sigma follows only improvements (PyBrain)
+    mu_step = mean(fakt[:, :, None] * eps, axis=1)
+    sigma_step = mean(c[:, :, None] * (eps**2 - sigma[:, None, :] ** 2) / sigma[:, None, :], axis=1)
+    return mu_step, sigma_step
