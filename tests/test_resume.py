@@ -233,7 +233,7 @@ def test_resume_while_the_run_is_alive_is_refused_and_a_killed_holder_releases_t
             assert time.time() < deadline and proc.poll() is None
             time.sleep(0.02)
         expected = min(os.cpu_count() or 1, len(CONFIG.figures) + 2) if (os.cpu_count() or 1) > 1 else 0
-        while len(workers := descendants(proc.pid)) < expected + bool(expected):  # + the fork server
+        while len(workers := descendants(proc.pid)) < expected:
             assert time.time() < deadline and proc.poll() is None, workers  # the report's workers, started at once
             time.sleep(0.02)
         proc.send_signal(signal.SIGSTOP)  # alive and holding the lock, however busy the machine is

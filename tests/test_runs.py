@@ -254,3 +254,25 @@ def test_a_forked_child_does_not_keep_the_run_lock(tmp_path):
         os.write(write, b"x")
         os.waitpid(pid, 0)
     assert taken
+
+
+def test_a_script_without_a_main_guard_runs_once(tmp_path):
+    # a local run's report workers are forked: spawned or fork-server workers re-import the main
+    # module, which re-runs a script that calls run() at its top level
+    script = tmp_path / "experiment.py"
+    script.write_text(
+        "from pathlib import Path\n"
+        "from policysearch.experiments import ExperimentConfig, Setting, run\n"
+        f"with open({str(tmp_path / 'ran.txt')!r}, 'a') as f:\n"
+        "    f.write('ran\\n')\n"
+        "setting = Setting(key='pg', task='ball-throw', initial_std=5.0, iterations=3, repetitions=2,\n"
+        "                  optimizer_options={'n_samples': 10})\n"
+        f"run(ExperimentConfig(name='t', settings=(setting,)), {str(tmp_path / 'runs')!r}, show_progress=False)\n"
+    )
+    import subprocess
+    import sys
+
+    subprocess.run([sys.executable, str(script)], check=True, capture_output=True, timeout=300)
+    assert (tmp_path / "ran.txt").read_text() == "ran\n"
+    (run_dir,) = (tmp_path / "runs").glob("t-*")
+    assert (run_dir / "summary.md").exists() and (run_dir / "figures").is_dir()

@@ -10,7 +10,7 @@ s, six figures in seconds).
 
 A pool of our own forks (instant) when the process runs no other thread, and spawns otherwise
 (forking a process with threads can deadlock the child). A pool that breaks (a killed worker)
-leaves its unfinished items to this process. A local run starts its report workers at its start
+leaves its unfinished items to this process. A local run forks its report workers at its start
 (``warm_pool``): they import matplotlib and scipy.stats while the run computes, and the overview
 and summary.md are made in them too, so the run's own process never imports the plotting stack
 (~2 s of a short run's critical path).
@@ -115,8 +115,8 @@ def _can_fork() -> bool:
 
 def _die_with(run: int) -> None:
     """End this worker when the run's process ``run`` ends: a SIGKILLed run cannot shut its pool
-    down, and its workers would wait for work forever (a worker holds both ends of its task pipe,
-    and a fork server's workers keep the server alive)."""
+    down, and its workers would wait for work forever (a forked worker holds both ends of its task
+    pipe)."""
     def watch() -> None:
         try:
             import select
@@ -142,8 +142,8 @@ def _alive(pid: int) -> bool:
 
 
 def _warm_worker(run: int) -> None:
-    """A ``warm_pool`` worker's start: low priority (the run computes beside it), the report's
-    imports (already done by the fork server that forked it); Ctrl-C is the run's to handle."""
+    """A ``warm_pool`` worker's start: low priority (the run computes beside it), then the report's
+    imports; Ctrl-C is the run's to handle (it closes the pool)."""
     _die_with(run)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
@@ -154,60 +154,40 @@ def _warm_worker(run: int) -> None:
     importlib.import_module("scipy.stats")  # summary.md's tests; the figures need only scipy.special
 
 
-# what a report worker imports, once, in multiprocessing's fork server; its workers are forked from it
-_PRELOAD = ["matplotlib.pyplot", "scipy.stats", "policysearch.experiments.report"]
-
-
 class WarmPool:
-    """``n`` report workers, started in the background at a run's start (``warm_pool``).
+    """``n`` report workers forked from this process at a run's start (``warm_pool``); each
+    imports matplotlib and scipy.stats at low priority while the run's loop computes.
 
-    They are forked from multiprocessing's fork server, which imports matplotlib and scipy.stats
-    once for all of them (~2.5 s of one core, beside the run's loop on another) and stays for the
-    life of this process, so a second run starts its workers at once. Nothing of this process is
-    forked: its threads and its run-directory lock stay its own.
+    Forked, not spawned or served by multiprocessing's fork server: those re-import the main
+    module in every worker, which re-runs a user's script that calls ``run`` without an
+    ``if __name__ == "__main__":`` guard (a local run must not ask for one). Forking is safe only
+    while no other thread runs, so ``warm_pool`` makes no pool otherwise.
     """
 
     def __init__(self, n: int) -> None:
-        self._pool, self._thread = None, threading.Thread(target=self._start, args=(n,), daemon=True)
-        self._thread.start()
-
-    def _start(self, n: int) -> None:
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, wait
+        from concurrent.futures import ProcessPoolExecutor
 
-        try:
-            context = multiprocessing.get_context("forkserver")
-            context.set_forkserver_preload(_PRELOAD)  # used when the server starts (first use in this process)
-            pool = ProcessPoolExecutor(n, mp_context=context, initializer=_warm_worker, initargs=(os.getpid(),))
-            wait([pool.submit(int) for _ in range(n)])  # each submit starts a worker while none is idle
-            self._pool = pool
-        except Exception:  # no workers: the report makes its own pool, as without a warm one
-            self._pool = None
+        self._pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork"), initializer=_warm_worker,
+                                         initargs=(os.getpid(),))
+        self._pool.submit(int)  # forks all n workers now (a fork context starts them at the first task)
 
     def executor(self):
-        """The started ``ProcessPoolExecutor``, waiting for it; None if it could not start."""
-        self._thread.join()
+        """The ``ProcessPoolExecutor``."""
         return self._pool
 
     def close(self, wait: bool = True) -> None:
         """Shut the workers down; ``wait=False`` (an interrupted run) stops them at once."""
-        pool = self.executor() if wait else self._pool
-        if pool is None:
-            return
         if not wait:
-            for process in list(getattr(pool, "_processes", {}).values()):  # mid-item workers need not finish
+            for process in list(getattr(self._pool, "_processes", {}).values()):  # mid-import workers need not finish
                 process.terminate()
-        pool.shutdown(wait=wait, cancel_futures=True)
+        self._pool.shutdown(wait=wait, cancel_futures=True)
 
 
 def warm_pool(n: int) -> WarmPool | None:
-    """``n`` report workers starting now (``WarmPool``), or None for ``n < 2`` or where
-    multiprocessing has no fork server (``draw_all`` then makes its pool at report time)."""
-    import multiprocessing
-
-    if n < 2 or "forkserver" not in multiprocessing.get_all_start_methods():
-        return None
-    return WarmPool(n)
+    """``n`` report workers starting now (``WarmPool``), or None for ``n < 2`` or where forking is
+    unavailable or unsafe (another thread runs): ``draw_all`` then makes its pool at report time."""
+    return WarmPool(n) if n >= 2 and _can_fork() else None
 
 
 def close_pool(pool: WarmPool | None, wait: bool = True) -> None:
