@@ -284,16 +284,32 @@ def test_figures_drawn_side_by_side_equal_those_drawn_in_turn(tmp_path):
     report.write_report(run, workers=2)
     assert {p.name: p.read_bytes() for p in run.figures} == serial
     assert sorted(serial) == ["a.png", "b.png", "overview.png"]
-    summary = run.summary_path.read_text()
-    from policysearch.experiments.figure_files import close_pool, warm_pool
 
-    pool = warm_pool(2)  # what a local run forks at its start; the overview and summary.md are made in it too
-    assert pool is not None
-    try:
-        report.write_report(run, pool=pool)
-    finally:
-        close_pool(pool)
-    assert {p.name: p.read_bytes() for p in run.figures} == serial and run.summary_path.read_text() == summary
+
+def test_a_local_run_forks_its_report_workers_at_its_start(tmp_path):
+    # in a fresh single-threaded process (a user's), the report's workers are the warm pool forked at
+    # the run's start, and what they draw (figures, overview, summary.md) is what this process draws
+    code = (
+        "import sys; import policysearch.experiments.figure_files as ff; made = []; real = ff.WarmPool\n"
+        "class Counted(real):\n"
+        "    def __init__(self, n): made.append(n); super().__init__(n)\n"
+        "ff.WarmPool = Counted\n"
+        "from policysearch.experiments import ExperimentConfig, Setting, run\n"
+        "setting = Setting(key='pg', task='ball-throw', initial_std=5.0, iterations=3, repetitions=2,"
+        " optimizer_options={'n_samples': 10})\n"
+        f"run(ExperimentConfig(name='t', settings=(setting,)), {str(tmp_path)!r}, show_progress=False)\n"
+        "print(made)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300).stdout
+    assert out.strip().splitlines()[-1] == "[2]"
+    (run_dir,) = tmp_path.glob("t-*")
+    drawn = {p.name: p.read_bytes() for p in (run_dir / "figures").iterdir()}
+    summary = (run_dir / "summary.md").read_text()
+    from policysearch.experiments.results import load_run
+
+    again = load_run(run_dir)
+    report.write_report(again, workers=1)  # the same figures drawn again, in this process
+    assert {p.name: p.read_bytes() for p in again.figures} == drawn and again.summary_path.read_text() == summary
 
 
 def test_overview_tiles_the_figures_under_a_title(tmp_path):
