@@ -2,6 +2,7 @@
 the remedy, interruptions that name the real run directory, and a config.toml that holds every
 value that ran."""
 
+import ast
 import csv
 import subprocess
 import sys
@@ -29,23 +30,24 @@ def metrics(run_dir: Path) -> list[dict]:
     return list(csv.DictReader(open(run_dir / "metrics.csv")))
 
 
+def imported(code: str, modules: tuple[str, ...]) -> list[str]:
+    """Which of ``modules`` a fresh interpreter has imported after running ``code``."""
+    probe = f"import sys\n{code}\nprint(sorted(m for m in {modules!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    return ast.literal_eval(out.strip().splitlines()[-1])
+
+
 def test_parsing_imports_no_heavy_module():
     # gymnasium itself is imported (import policysearch registers the environments), not the simulators
-    code = ("import sys; import policysearch.cli as c; c.build_parser(); c.main(['list']); "
-            "print(sorted(m for m in ('matplotlib', 'scipy', 'tqdm', 'policysearch.search', 'policysearch.tasks') "
-            "if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip().splitlines()[-1] == "[]"
+    code = "import policysearch.cli as c; c.build_parser(); c.main(['list'])"
+    assert imported(code, ("matplotlib", "scipy", "tqdm", "policysearch.search", "policysearch.tasks")) == []
 
 
 def test_one_optimizer_imports_neither_scipy_optimize_nor_matplotlib():
     # policysearch.search's names import on first use: a run of the policy gradient (hw5) needs
     # neither REPS's scipy.optimize nor CMA-ES's scipy.linalg, and its process no plotting stack
-    code = ("import sys; from policysearch.search import PolicyGradient; import policysearch.experiments as e; "
-            "e.run; print(sorted(m for m in ('scipy.optimize', 'scipy.linalg', 'scipy.stats', 'matplotlib') "
-            "if m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip().splitlines()[-1] == "[]"
+    code = "from policysearch.search import PolicyGradient; import policysearch.experiments as e; e.run"
+    assert imported(code, ("scipy.optimize", "scipy.linalg", "scipy.stats", "matplotlib")) == []
 
 
 def test_version_flag_and_version_in_config(tmp_path, capsys):
