@@ -216,15 +216,9 @@ class PGPE:
                     mu_step, sigma_step = steps[0][0], steps[1][0]
                 else:
                     mu_step, sigma_step = self._plain_steps(returns, m, b, eps, sigma)
-                new_mu, new_sigma = self._stepped(mu, sigma, mu_step, sigma_step)
+                new_mu, new_sigma = _stepped(cfg, mu, sigma, mu_step, sigma_step, self.std_min)
             new_baseline = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * mean(mean_return)
         self._accept(new_mu, new_sigma, new_baseline, m)
-
-    def _stepped(self, mu, sigma, mu_step, sigma_step):
-        """PyBrain's update of ``mu`` and ``sigma`` ``(..., d)`` by the steps (with its wDecay), sigma floored."""
-        cfg = self.config
-        new_mu = mu + cfg.learning_rate * (mu_step - cfg.weight_decay * mu * sigma)  # PyBrain wDecay
-        return new_mu, np.maximum(sigma + cfg.sigma_learning_rate * sigma_step, self.std_min)
 
     def _accept(self, new_mu, new_sigma, new_baseline: float, best: float) -> None:
         check_finite_state("PGPE", mean=new_mu, std=new_sigma, baseline=np.array(new_baseline))
@@ -270,8 +264,7 @@ class PGPE:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             mu_steps, sigma_steps = _symmetric_steps(n, returns_, best, b, np.stack([o._eps for o in opts]), sigmas)
             floors = np.stack([o.std_min for o in opts])
-            new_mus = mus + cfg.learning_rate * (mu_steps - cfg.weight_decay * mus * sigmas)  # as _stepped
-            new_sigmas = np.maximum(sigmas + cfg.sigma_learning_rate * sigma_steps, floors)
+            new_mus, new_sigmas = _stepped(cfg, mus, sigmas, mu_steps, sigma_steps, floors)
         new_baselines = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * mean((returns_[:, :n] + returns_[:, n:]) / 2, axis=1)
         for row, (k, _, _) in enumerate(batch):
             try:
@@ -362,3 +355,9 @@ def _symmetric_steps(n: int, returns: np.ndarray, m: np.ndarray, b: np.ndarray, 
     mu_step = mean(fakt[:, :, None] * eps, axis=1)
     sigma_step = mean(c[:, :, None] * (eps**2 - sigma[:, None, :] ** 2) / sigma[:, None, :], axis=1)
     return mu_step, sigma_step
+
+
+def _stepped(cfg: PGPEConfig, mu, sigma, mu_step, sigma_step, std_min):
+    """PyBrain's update of ``mu`` and ``sigma`` ``(..., d)`` by the steps (with its wDecay), sigma floored at ``std_min``."""
+    new_mu = mu + cfg.learning_rate * (mu_step - cfg.weight_decay * mu * sigma)  # PyBrain wDecay
+    return new_mu, np.maximum(sigma + cfg.sigma_learning_rate * sigma_step, std_min)
