@@ -85,10 +85,8 @@ def test_constant_returns_give_uniform_weights():
 
 
 def test_fallback_root_finding_when_lbfgsb_stops_early(monkeypatch):
-    class Stopped:
-        x = np.array([1.0])  # L-BFGS-B "solution" that misses the KL bound
-
-    monkeypatch.setattr(reps_module, "minimize", lambda *args, **kwargs: Stopped())
+    # an L-BFGS-B "solution" that misses the KL bound
+    monkeypatch.setattr(reps_module, "lbfgsb", lambda *args, **kwargs: np.array([1.0]))
     w, eta, kl = reps_weights([0.0, 1.0], 0.1)
     assert abs(eta - 1.05995) < 1e-3 and abs(kl - 0.1) < 1e-5
     returns = np.random.default_rng(1).normal(size=50) ** 3

@@ -18,11 +18,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq, minimize
+from scipy.optimize import brentq
 
 from policysearch._validation import check_int, check_positive
 from policysearch.search.base import check_nonfinite_policy
 from policysearch.search.gaussian import weighted_ml
+from policysearch.search.lbfgsb import lbfgsb
 from policysearch.search.weighted import WeightedMLSearch
 
 _KL_RTOL = 1e-6  # dual solutions must meet KL = epsilon to this relative accuracy (tests ask 1e-5 absolute)
@@ -124,9 +125,8 @@ def reps_weights(returns, epsilon: float, eta_min: float = 1e-8) -> tuple[np.nda
 
     # L-BFGS-B (as bolero and mushroom-rl) with the analytic gradient g' = epsilon - KL(w || u); tight
     # tolerances make the fallback below rare (with scipy's defaults it was needed in ~3/4 of random cases).
-    tight = {"ftol": 1e-15, "gtol": 1e-12}
-    result = minimize(dual, x0=[1.0], jac=True, method="L-BFGS-B", bounds=[(eta_min, None)], options=tight)
-    eta = float(np.clip(result.x[0], eta_min, None))
+    x = lbfgsb(dual, [1.0], [(eta_min, None)], ftol=1e-15, gtol=1e-12)  # minimize's L-BFGS-B, bit for bit
+    eta = float(np.clip(x[0], eta_min, None))
     kl, w = kl_and_weights(shifted / eta)
     at_bound = eta <= eta_min and kl <= epsilon
     if not (at_bound or abs(kl - epsilon) <= _KL_RTOL * epsilon):

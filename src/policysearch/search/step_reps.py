@@ -28,7 +28,6 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
 from policysearch._validation import as_float_array, check_choice, check_int, check_positive
@@ -38,6 +37,7 @@ from policysearch.policies.explorers import CorrelatedActionNoise
 from policysearch.policies.stochastic import StochasticPolicy
 from policysearch.search.base import resolve_config
 from policysearch.search.baselines import normalize_returns
+from policysearch.search.lbfgsb import lbfgsb
 from policysearch.search.step_based import learner_state
 from policysearch.search.reps import kl_and_weights, logsumexp, root_in_log_eta
 from policysearch.tasks.base import check_episodes
@@ -176,10 +176,9 @@ def step_reps_dual(features, next_features, rewards, epsilon: float, *, l2: floa
     for t0, v0 in starts:  # a warm start that fails (L-BFGS-B stepping log eta off to 1e3) falls back to a cold one
         with threadpool_limits(limits=1, user_api="blas"):  # L-BFGS-B's steps differ in the last bits with BLAS threads
             with np.errstate(over="ignore", invalid="ignore"):
-                result = minimize(value, np.concatenate([[t0], v0]), jac=True, method="L-BFGS-B", bounds=bounds,
-                                  options={"ftol": 1e-15, "gtol": 1e-11, "maxiter": 5000, "maxcor": 30})
-        if np.all(np.isfinite(result.x)) and result.x[0] <= t_max:
-            t, v = float(result.x[0]), result.x[1:]
+                x = lbfgsb(value, np.concatenate([[t0], v0]), bounds, ftol=1e-15, gtol=1e-11, maxiter=5000, maxcor=30)
+        if np.all(np.isfinite(x)) and x[0] <= t_max:
+            t, v = float(x[0]), x[1:]
             break
     delta = r + np.einsum("mf,f->m", diff, v)
     shifted = delta - delta.max()
