@@ -51,7 +51,7 @@ def _drive(fun, x0, bounds, ftol, gtol, maxiter, maxcor, maxfun, maxls) -> np.nd
 
     def fun_and_grad(at: np.ndarray):  # ScalarFunction's memo: the same x is not evaluated twice
         nonlocal memo_x, memo
-        if memo_x is None or not np.array_equal(at, memo_x):
+        if memo_x is None or not (at == memo_x).all():  # array_equal's test (same shape), without its wrapper
             memo_x = at.copy()
             value, grad = fun(at.copy())
             memo = (value if np.isscalar(value) else np.asarray(value).item(), np.atleast_1d(grad))

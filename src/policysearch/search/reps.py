@@ -118,10 +118,11 @@ def reps_weights(returns, epsilon: float, eta_min: float = 1e-8) -> tuple[np.nda
 
     def dual(x):  # g(eta) - max r and g'(eta) in the stable form with Z_i = exp((r_i - max r) / eta)
         eta = float(x[0])
-        # one pass for both: the terms logsumexp and kl_and_weights compute, in their order
-        top, a, log_sum = _shifted_log_sum(shifted / eta)
-        log_mean_z = (top + log_sum) - log_n
-        return eta * epsilon + eta * log_mean_z, np.array([epsilon - _kl_from_shifted(a, log_sum)[0]])
+        # the terms logsumexp and kl_and_weights compute, in their order; max(shifted / eta) is 0, so
+        # their shift by the maximum would change no bit and is left out
+        a = shifted / eta
+        log_sum = float(np.log(np.exp(a).sum()))
+        return eta * epsilon + eta * (log_sum - log_n), np.array([epsilon - _kl_from_shifted(a, log_sum)[0]])
 
     # L-BFGS-B (as bolero and mushroom-rl) with the analytic gradient g' = epsilon - KL(w || u); tight
     # tolerances make the fallback below rare (with scipy's defaults it was needed in ~3/4 of random cases).
