@@ -218,6 +218,29 @@ def test_log_bands_stay_inside_the_axis_and_noisy_curves_lie_below(tmp_path):
     assert noisy_line.get_linewidth() < smooth_line.get_linewidth()
 
 
+@pytest.mark.parametrize("label, text", [
+    (r"$\mathdefault{10^{-3}}$", "10⁻³"), (r"$\mathdefault{10^{12}}$", "10¹²"), (r"$\mathdefault{2\times10^{1}}$", "2×10¹"),
+    (r"$\mathdefault{-5\times10^{-2}}$", "−5×10⁻²"), (r"$\mathdefault{0}$", "0"), ("", ""), (r"$x^2$", r"$x^2$")])
+def test_log_tick_labels_are_plain_text(label, text):
+    assert figures_module.plain_tick_text(label) == text
+
+
+def test_a_log_axis_labels_its_decades_without_mathtext_and_thins_minor_ticks_over_many(tmp_path):
+    narrow = result(-np.geomspace(300.0, 30.0, 20)[None, :].repeat(2, 0), key="narrow")  # one decade
+    wide = result(-np.geomspace(1e7, 10.0, 20)[None, :].repeat(2, 0), key="wide")  # six decades
+    run = make_run(tmp_path, narrow, wide)
+    ax = axes_of(run, Figure("n", "n", ("narrow",)))
+    minor = [t.get_text() for t in ax.yaxis.get_minorticklabels() if t.get_text()]
+    assert minor and "2×10²" in minor and not any("$" in t for t in minor)  # 20, 30, ..., 300 labelled
+    ax = axes_of(run, Figure("w", "w", ("wide",)))
+    major = [t.get_text() for t in ax.get_yticklabels()]
+    assert "10⁴" in major and not any("$" in t for t in major)
+    low, high = ax.get_ylim()
+    minor_ticks = [v for v in ax.yaxis.get_minorticklocs() if low <= v <= high]
+    leading = {round(v / 10 ** np.floor(np.log10(v) + 1e-9)) for v in minor_ticks}
+    assert leading == {2, 5}  # not 2, 3, ..., 9 in every decade
+
+
 def test_default_figure_names_task_optimizer_and_options(tmp_path):
     values = -np.linspace(2e5, 1e3, 5)[None, :].repeat(2, 0)
     res = result(values, key="run", optimizer_options={"learning_rate": 0.4, "baseline": "mean"})
