@@ -216,6 +216,28 @@ def test_held_noise_holds_and_scores_every_step_or_only_resampling_steps():
     assert not np.allclose(gaussian_masked, gaussian)
 
 
+def test_a_pickled_learner_leaves_its_held_noise_out_and_goes_on_with_the_same_numbers():
+    import pickle
+
+    task = Bandit([1.0, -0.5], steps=30, random_length=True)
+
+    def learner():
+        return StepREINFORCE(_Linear(2), np.zeros(2), HeldActionNoise(1, 0.7, p=0.25, score="resampling"),
+                             n_episodes=20, learn_exploration=True)
+
+    rng, kept = np.random.default_rng(5), learner()
+    expected = [iterate(kept, task, rng) for _ in range(6)]
+    rng, copied = np.random.default_rng(5), learner()
+    got = [iterate(copied, task, rng) for _ in range(3)]
+    blob = pickle.dumps(copied)  # as a processes run hands a job to a worker, between iterations
+    assert copied.explorer._resampled  # the last rollout's marks, one array per step
+    copied = pickle.loads(blob)
+    assert copied.explorer._held is None and copied.explorer._resampled == []
+    got += [iterate(copied, task, rng) for _ in range(3)]
+    np.testing.assert_array_equal(np.array(expected), np.array(got))
+    np.testing.assert_array_equal(kept.mean, copied.mean)
+
+
 @pytest.mark.parametrize("score_only", [False, True])
 def test_held_noise_with_p_one_is_gaussian_noise_bit_for_bit(score_only):
     task = Bandit([1.0, -0.5], steps=5, random_length=True)

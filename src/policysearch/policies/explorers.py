@@ -178,6 +178,12 @@ class HeldActionNoise(GaussianActionNoise):
     def score_only_at_resampling(self) -> bool:
         return self.score_kind == "resampling"
 
+    def __getstate__(self) -> dict:
+        # the held noise and resampling marks are one rollout's scratch, which the next rollout
+        # restarts: left out (as state_dict leaves them out), they no longer make a pickled job
+        # (each round of a processes run, both ways) ten times its size
+        return {**self.__dict__, "_held": None, "_resampled": []}
+
     def begin(self, rng: np.random.Generator, n_episodes: int) -> None:
         self._held, self._resampled = None, []
 
