@@ -68,3 +68,25 @@ def test_maxiter_stops_where_minimize_stops(maxiter):
     got = lbfgsb(f, np.full(5, 3.0), [(None, None)] * 5, ftol=1e-15, gtol=1e-12, maxiter=maxiter)
     assert np.array_equal(expected, got)
     assert not np.allclose(got, lbfgsb(f, np.full(5, 3.0), [(None, None)] * 5, ftol=1e-15, gtol=1e-12))
+
+
+def test_a_scipy_whose_routine_takes_other_arguments_falls_back_to_minimize(monkeypatch):
+    def changed(*args):
+        raise TypeError("setulb() takes 18 positional arguments but 17 were given")
+
+    monkeypatch.setattr(module, "_setulb", changed)
+    monkeypatch.setattr(module, "DIRECT", True)  # restored after the test
+    f = _problem(np.random.default_rng(2), 3)
+    expected = minimize(f, np.ones(3), jac=True, method="L-BFGS-B", bounds=[(None, None)] * 3,
+                        options={"ftol": 1e-12, "gtol": 1e-9}).x
+    assert np.array_equal(lbfgsb(f, np.ones(3), [(None, None)] * 3, ftol=1e-12, gtol=1e-9), expected)
+    assert module.DIRECT is False
+
+
+def test_a_type_error_of_the_function_itself_reaches_the_caller():
+    def broken(x):
+        raise TypeError("my function's own bug")
+
+    with pytest.raises(TypeError, match="own bug"):
+        lbfgsb(broken, np.ones(2), [(None, None)] * 2, ftol=1e-12, gtol=1e-9)
+    assert module.DIRECT

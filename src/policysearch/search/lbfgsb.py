@@ -22,6 +22,12 @@ try:  # private: its arguments are those of scipy 1.15 and later (the C port of 
 except ImportError:  # pragma: no cover - a scipy without it
     _setulb = None
 DIRECT = _setulb is not None and tuple(map(int, re.match(r"(\d+)\.(\d+)", scipy.__version__).groups())) >= (1, 15)
+
+
+class _OtherInterface(Exception):
+    """setulb refused the arguments of scipy 1.15-1.17's loop."""
+
+
 _BOUND_KIND = {(False, False): 0, (True, False): 1, (True, True): 2, (False, True): 3}  # setulb's nbd codes
 
 
@@ -29,8 +35,12 @@ def lbfgsb(fun: Callable, x0, bounds: Sequence[tuple[float | None, float | None]
            maxiter: int = 15000, maxcor: int = 10, maxfun: int = 15000, maxls: int = 20) -> np.ndarray:
     """Minimise ``fun(x) -> (f, gradient (n,))`` from ``x0 (n,)`` within ``bounds`` (one ``(low, high)``
     per coordinate, None for unbounded); the options are ``minimize``'s. Returns the final ``x (n,)``."""
+    global DIRECT
     if DIRECT:
-        return _drive(fun, x0, bounds, ftol, gtol, maxiter, maxcor, maxfun, maxls)
+        try:
+            return _drive(fun, x0, bounds, ftol, gtol, maxiter, maxcor, maxfun, maxls)
+        except _OtherInterface:  # a later scipy changed the private routine: minimize from now on
+            DIRECT = False
     from scipy.optimize import minimize
 
     options = {"ftol": ftol, "gtol": gtol, "maxiter": maxiter, "maxcor": maxcor, "maxfun": maxfun, "maxls": maxls}
@@ -47,7 +57,7 @@ def _drive(fun, x0, bounds, ftol, gtol, maxiter, maxcor, maxfun, maxls) -> np.nd
     nbd = np.array([_BOUND_KIND[(bool(a), bool(b))] for a, b in zip(finite_low, finite_high)], dtype=np.int32)
     low_bnd, upper_bnd = np.where(finite_low, low, 0.0), np.where(finite_high, high, 0.0)
     x = np.array(np.clip(x0, low, high), dtype=np.float64)
-    memo_x, memo = None, None
+    memo_x, memo, evaluations = None, None, [0]
 
     def fun_and_grad(at: np.ndarray):  # ScalarFunction's memo: the same x is not evaluated twice
         nonlocal memo_x, memo
@@ -58,7 +68,6 @@ def _drive(fun, x0, bounds, ftol, gtol, maxiter, maxcor, maxfun, maxls) -> np.nd
             evaluations[0] += 1
         return memo
 
-    evaluations = [0]
     f, g = np.array(0.0, dtype=np.float64), np.zeros(n, dtype=np.float64)
     wa = np.zeros(2 * m * n + 5 * n + 11 * m * m + 8 * m, np.float64)
     iwa = np.zeros(3 * n, dtype=np.int32)
@@ -68,7 +77,10 @@ def _drive(fun, x0, bounds, ftol, gtol, maxiter, maxcor, maxfun, maxls) -> np.nd
     fun_and_grad(x)  # minimize evaluates at x0 before the first call too
     while True:
         g = g.astype(np.float64)
-        _setulb(m, x, low_bnd, upper_bnd, nbd, f, g, factr, gtol, wa, iwa, task, lsave, isave, dsave, maxls, ln_task)
+        try:
+            _setulb(m, x, low_bnd, upper_bnd, nbd, f, g, factr, gtol, wa, iwa, task, lsave, isave, dsave, maxls, ln_task)
+        except TypeError as exc:  # the arguments, not fun (which runs outside this call)
+            raise _OtherInterface(str(exc)) from None
         if task[0] == 3:  # f and g wanted at x
             f, g = fun_and_grad(x)
         elif task[0] == 1:  # a new iterate
