@@ -11,6 +11,7 @@ from policysearch.experiments import ExperimentConfig, RunResult, Setting, Setti
 from policysearch.experiments import figures as figures_module
 from policysearch.experiments import report
 from policysearch.experiments.config import Figure
+from policysearch.experiments.log_ticks import plain_tick_text
 
 
 def result(mean_return, diverged_at=None, batch=10, **setting) -> SettingResult:
@@ -222,7 +223,7 @@ def test_log_bands_stay_inside_the_axis_and_noisy_curves_lie_below(tmp_path):
     (r"$\mathdefault{10^{-3}}$", "10⁻³"), (r"$\mathdefault{10^{12}}$", "10¹²"), (r"$\mathdefault{2\times10^{1}}$", "2×10¹"),
     (r"$\mathdefault{-5\times10^{-2}}$", "−5×10⁻²"), (r"$\mathdefault{0}$", "0"), ("", ""), (r"$x^2$", r"$x^2$")])
 def test_log_tick_labels_are_plain_text(label, text):
-    assert figures_module.plain_tick_text(label) == text
+    assert plain_tick_text(label) == text
 
 
 def test_a_log_axis_labels_its_decades_without_mathtext_and_thins_minor_ticks_over_many(tmp_path):

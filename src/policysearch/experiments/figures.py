@@ -8,12 +8,12 @@ matplotlib is imported by the functions that draw: the CLI imports the report mo
 from __future__ import annotations
 
 import io
-import re
 import warnings
 
 import numpy as np
 
 from policysearch.experiments.config import Figure
+from policysearch.experiments.log_ticks import plain_log_labels
 from policysearch.experiments.results import best_setting, final_returns, returns_with_divergence
 
 _PLT = None
@@ -159,38 +159,6 @@ def _styles(results: list, curves: list[dict], log: bool, limits: tuple[float, f
     return styles
 
 
-_SUPERSCRIPTS = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
-
-
-def plain_tick_text(label: str) -> str:
-    """A log axis's mathtext tick label (``$\\mathdefault{2\\times10^{-3}}$``) as plain text
-    (``2×10⁻³``), which needs no mathtext parse (a quarter of a figure's drawing time); a label
-    of another form is returned as it is."""
-    match = re.fullmatch(r"\$\\mathdefault\{(-?)([0-9.]+\\times)?(?:(10)\^\{(-?\d+)\}|([0-9.e+-]+))\}\$", label)
-    if match is None:
-        return label
-    sign, coefficient, base, exponent, number = match.groups()
-    text = (coefficient or "").replace("\\times", "×") + (base + exponent.translate(_SUPERSCRIPTS) if base else number)
-    return ("−" if sign else "") + text  # mathtext's minus sign
-
-
-def _plain_log_labels(ax) -> None:
-    """The log y axis's default tick labels (matplotlib's ``LogFormatterSciNotation``, major and
-    minor) written as ``plain_tick_text``; over more than 3 decades, minor ticks (and grid lines)
-    at 2 and 5 only, not at 2-9: 8 a decade crowd the grid and cost a tick object each."""
-    from matplotlib.ticker import LogFormatterSciNotation, LogLocator
-
-    class Plain(LogFormatterSciNotation):
-        def __call__(self, x, pos=None):
-            return plain_tick_text(super().__call__(x, pos))
-
-    ax.yaxis.set_major_formatter(Plain())
-    ax.yaxis.set_minor_formatter(Plain(labelOnlyBase=False))
-    low, high = ax.get_ylim()
-    if np.log10(high / low) > 3:
-        ax.yaxis.set_minor_locator(LogLocator(10.0, subs=(2.0, 5.0)))
-
-
 def _legend_below(ax, handles, labels, size: float, notes=()):
     """Legend under the axes (off the data), ``notes`` as its title; two columns where they fit."""
     from matplotlib.transforms import offset_copy
@@ -250,7 +218,7 @@ def draw_curves(ax, run, figure: Figure, legend_size: float = 8) -> None:
     if log:
         ax.set_ylim(bottom, top)  # explicit, and before the scale: autoscaling near float max overflows
         ax.set_yscale("log")
-        _plain_log_labels(ax)
+        plain_log_labels(ax)
         ax.set_ylabel("cost = -average return (log scale)")
     else:
         ax.set_ylabel(figure.ylabel or "average return")
