@@ -227,6 +227,27 @@ def test_processes_backend_gives_the_local_numbers_bit_for_bit(local_run, tmp_pa
     assert result.results["budget"].episodes[0, -1] == 24  # the rollout budget ended it as locally
 
 
+def test_a_local_run_computes_on_one_blas_thread_as_the_workers_do(tmp_path, monkeypatch):
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from policysearch.experiments import runner
+
+    def blas_threads():
+        return {info["num_threads"] for info in threadpool_info() if info["user_api"] == "blas"}
+
+    seen, loop = [], runner._loop
+
+    def spy(*args):
+        seen.append(blas_threads())
+        return loop(*args)
+
+    monkeypatch.setattr(runner, "_loop", spy)
+    with threadpool_limits(limits=2, user_api="blas"):  # a caller's setting, as on a 2-core machine
+        before = blas_threads()
+        run(mixed_config(), tmp_path, show_progress=False, report=False)
+        assert seen == [{1}] and blas_threads() == before  # restored afterwards (2 where the machine has 2 cores)
+
+
 def test_the_cli_takes_backend_flags(local_run, tmp_path, capsys):
     assert main(["run", "--config", str(local_run.run_dir / "config.toml"), "--output", str(tmp_path),
                  "--backend", "processes", "--workers", "2", "--no-progress"]) == 0

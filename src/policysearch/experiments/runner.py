@@ -213,8 +213,12 @@ def _compute(work: _Work, jobs) -> RunResult:
     run_dir, config = work.run_dir, work.config
     settings, table = config.settings, config.function_table
     journal = Journal(run_dir, run_settings(config), len(settings))
+    from threadpoolctl import threadpool_limits  # here: the CLI's start-up imports this module
+
     try:
-        with counting_task_warnings(run_dir):
+        # one BLAS thread, as every remote worker has (backends.pin_blas_threads): the optimizers'
+        # small matrices cost 2-3x more with threads, and a result must not depend on the backend
+        with counting_task_warnings(run_dir), threadpool_limits(limits=1, user_api="blas"):
             _loop(work, jobs, journal)
     except (EvaluationError, NonFiniteError) as exc:
         journal.close()
