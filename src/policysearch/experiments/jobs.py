@@ -187,14 +187,14 @@ def _tell_all(told: list, settings, rows: list, on_divergence: str) -> None:
 
 def _keep_best(job: Job, thetas: np.ndarray, reported: np.ndarray) -> None:
     """Remember the iteration's best sample if it beats every earlier one (NaN never does)."""
-    k = int(np.argmax(np.where(np.isnan(reported), -np.inf, reported)))
+    k = int(np.where(np.isnan(reported), -np.inf, reported).argmax())
     if reported[k] > job.best_return:
         job.best_return, job.best_theta = float(reported[k]), thetas[k].copy()
 
 
 def _reached(job: Job, setting: Setting, reported: np.ndarray) -> bool:
     """The stop rule, checked before ``tell``: does this iteration's best sample have ``-return < stop_below``?"""
-    if setting.stop_below is not None and -np.max(reported) < setting.stop_below:
+    if setting.stop_below is not None and -np.maximum.reduce(reported) < setting.stop_below:
         job.reached_at = job.iteration
     return job.reached_at >= 0
 

@@ -184,7 +184,7 @@ class PGPE:
         mu, sigma = self.distribution.mean, self.distribution.std
         eps = sigma * rng.standard_normal((n, self.distribution.dim))
         self._eps = eps
-        self._asked = np.vstack([mu + eps, mu - eps]) if self.config.symmetric else mu + eps
+        self._asked = np.concatenate((mu + eps, mu - eps)) if self.config.symmetric else mu + eps  # vstack, without its wrapper
         return self._asked.copy()
 
     def seed_groups(self, n: int) -> np.ndarray:
@@ -257,7 +257,7 @@ class PGPE:
         opts = [optimizers[k] for k, _, _ in batch]
         returns_ = np.stack([r for _, _, r in batch])  # (R, 2 n_pairs)
         mus, sigmas = np.stack([o.distribution.mean for o in opts]), np.stack([o.distribution.std for o in opts])
-        tops = np.max(returns_, axis=1)
+        tops = np.maximum.reduce(returns_, axis=1)  # np.max without its wrapper
         best = np.maximum(np.array([o.best for o in opts]), tops)  # best is set after the first update
         b = np.array([o.baseline for o in opts])
         n = cfg.n_pairs
