@@ -41,7 +41,7 @@ def unit_interval(returns: np.ndarray) -> np.ndarray | None:
 
 def _shifted_log_sum(a: np.ndarray) -> tuple[float, np.ndarray, float]:
     """``(max a, a - max a, log sum exp(a - max a))`` for a vector ``a (N,)``: what ``logsumexp`` and
-    ``kl_and_weights`` share, so that the dual computes it once per evaluation."""
+    ``kl_and_weights`` share."""
     top = float(a.max())
     shifted = a - top
     return top, shifted, float(np.log(np.exp(shifted).sum()))
