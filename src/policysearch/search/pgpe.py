@@ -72,6 +72,7 @@ the literature default, used only if the caller passes it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -83,6 +84,8 @@ from policysearch.search.base import (
     check_nonfinite_policy,
     check_std_min,
     checked_tell,
+    checked_tells,
+    each_outcome,
     resolve_config,
     restore_progress,
     saved_state,
@@ -233,25 +236,14 @@ class PGPE:
         repetitions), bit for bit, their PyBrain symmetric updates computed as one batch (a
         two-sample update is ~150 us of numpy calls). Returns each one's outcome: None, or the
         exception its ``tell`` raised (its state then unchanged)."""
-        outcomes, ready = [None] * len(optimizers), []
-        for k, (opt, t, r) in enumerate(zip(optimizers, thetas, returns)):
-            try:
-                t, r = checked_tell(opt._asked, t, r, opt.config)
-            except Exception as exc:  # noqa: BLE001  (handed back: the caller raises it for that repetition)
-                outcomes[k] = exc
-                continue
-            ready.append((k, t, r))
+        outcomes, ready = checked_tells(optimizers, thetas, returns)
         cfg = optimizers[0].config
         batch = [(k, t, r) for k, t, r in ready if optimizers[k].baseline is not None and optimizers[k].config == cfg
                  and optimizers[k].distribution.dim == optimizers[ready[0][0]].distribution.dim]
         if cfg.update != "pybrain" or not cfg.symmetric or len(batch) < 2 or optimizers[batch[0][0]].distribution.dim < 2:
             batch = []  # one tell each: the first update (baselines), and what reduces differently in a batch
-        for k, t, r in ready:
-            if not any(k == j for j, _, _ in batch):
-                try:
-                    optimizers[k].tell(t, r)
-                except Exception as exc:  # noqa: BLE001
-                    outcomes[k] = exc
+        batched = {k for k, _, _ in batch}
+        each_outcome(outcomes, [(k, partial(optimizers[k].tell, t, r)) for k, t, r in ready if k not in batched])
         if not batch:
             return outcomes
         opts = [optimizers[k] for k, _, _ in batch]
@@ -266,13 +258,9 @@ class PGPE:
             floors = np.stack([o.std_min for o in opts])
             new_mus, new_sigmas = _stepped(cfg, mus, sigmas, mu_steps, sigma_steps, floors)
         new_baselines = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * mean((returns_[:, :n] + returns_[:, n:]) / 2, axis=1)
-        for row, (k, _, _) in enumerate(batch):
-            try:
-                optimizers[k]._accept(new_mus[row].copy(), new_sigmas[row].copy(), float(new_baselines[row]),
-                                      float(best[row]))
-            except Exception as exc:  # noqa: BLE001
-                outcomes[k] = exc
-        return outcomes
+        return each_outcome(outcomes, [(k, partial(optimizers[k]._accept, new_mus[row].copy(), new_sigmas[row].copy(),
+                                                   float(new_baselines[row]), float(best[row])))
+                                       for row, (k, _, _) in enumerate(batch)])
 
     def _tell_normalized(self, returns) -> None:
         """``update="normalized"`` (module docstring): centred ranks, a step of ``step_size`` sigma along

@@ -16,6 +16,7 @@ Gaussian (``DiagonalGaussian.fisher_diagonal``). Derivations and results:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -26,6 +27,8 @@ from policysearch.search.base import (
     check_nonfinite_policy,
     check_std_min,
     checked_tell,
+    checked_tells,
+    each_outcome,
     resolve_config,
     restore_progress,
     saved_state,
@@ -139,12 +142,7 @@ class PolicyGradient:
         repetitions), bit for bit, with their updates computed as one batch: a repetition's
         ``tell`` is ~100 us of numpy calls on 50 x 10 arrays. Returns each one's outcome: None,
         or the exception its ``tell`` raised (its state then unchanged, as after that ``tell``)."""
-        outcomes, ready = [None] * len(optimizers), []
-        for k, (opt, t, r) in enumerate(zip(optimizers, thetas, returns)):
-            try:
-                ready.append((k, *checked_tell(opt._asked, t, r, opt.config)))
-            except Exception as exc:  # noqa: BLE001  (handed back: the caller raises it for that repetition)
-                outcomes[k] = exc
+        outcomes, ready = checked_tells(optimizers, thetas, returns)
         if not ready:
             return outcomes
         cfg, first = optimizers[0].config, optimizers[ready[0][0]].distribution
@@ -154,12 +152,7 @@ class PolicyGradient:
             batched = all(optimizers[k].config == cfg and optimizers[k].distribution.dim == first.dim
                           and t.shape == ready[0][1].shape for k, t, _ in ready)
         if not batched:
-            for k, t, r in ready:
-                try:
-                    optimizers[k].tell(t, r)
-                except Exception as exc:  # noqa: BLE001
-                    outcomes[k] = exc
-            return outcomes
+            return each_outcome(outcomes, [(k, partial(optimizers[k].tell, t, r)) for k, t, r in ready])
         means = np.stack([optimizers[k].distribution.mean for k, _, _ in ready])  # (R, d)
         stds = np.stack([optimizers[k].distribution.std for k, _, _ in ready])
         thetas_ = np.stack([t for _, t, _ in ready])  # (R, N, d)
@@ -174,12 +167,8 @@ class PolicyGradient:
                 fisher = np.stack([optimizers[k].distribution.fisher_diagonal(parts) for k, _, _ in ready])
                 grads = grads / fisher[:, : grads.shape[1]]
             new_means, new_stds = _step(cfg, means, stds, grads)
-        for row, (k, _, _) in enumerate(ready):
-            try:
-                optimizers[k]._accept(new_means[row].copy(), new_stds[row], grads[row].copy())
-            except Exception as exc:  # noqa: BLE001
-                outcomes[k] = exc
-        return outcomes
+        return each_outcome(outcomes, [(k, partial(optimizers[k]._accept, new_means[row].copy(), new_stds[row],
+                                                   grads[row].copy())) for row, (k, _, _) in enumerate(ready)])
 
     def state_dict(self) -> dict:
         return saved_state(self, mean=self.distribution.mean, std=self.distribution.std, asked=self._asked)
