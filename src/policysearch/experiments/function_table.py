@@ -2,8 +2,8 @@
 
 Each (algorithm, function, dim) cell is a setting (``table_settings``) with a stop rule: its jobs,
 one per seed, run in the runner's loop beside every other job and end at the first iteration
-whose best sample has ``f < target``, or when the budget is used or the optimizer stops (CMA-ES's
-stopping rules). ``evaluations_to_target`` is
+whose best sample has ``f < target``, or when the budget is used or the optimizer stops (its
+stopping rules, ``search.stopping``, where they are on). ``evaluations_to_target`` is
 the same search as one plain loop, for one seed."""
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def evaluations_to_target(optimizer: str, options: dict, function: str, dim: int
             opt.tell(thetas, returns)
         except NonFiniteError:
             return np.inf
-        stop = getattr(opt, "stop", None)  # CMA-ES's stopping rules end the search, as in the runner (jobs.mark_done)
+        stop = getattr(opt, "stop", None)  # stopping rules end the search, as in the runner (jobs.mark_done)
         if callable(stop) and stop():
             return np.inf
     return np.inf

@@ -11,7 +11,7 @@ advances them. Which protocol a job follows is its optimizer's ``family`` in the
 A job ends at its setting's ``iterations``, at its rollout budget ``episodes``, with a stop
 rule ``stop_below``, at the first iteration whose best sample has ``-return < stop_below``
 (checked before ``tell``: that iteration's samples count, its update is not made), or when its
-optimizer says it stopped (CMA-ES's stopping rules: ``optimizer_stop``, checked after ``tell``). The
+optimizer says it stopped (its stopping rules, ``search.stopping``: ``optimizer_stop``, checked after ``tell``). The
 function table's cells are such settings (``run_settings``): one kind of work for the runner.
 """
 
@@ -94,8 +94,8 @@ def new_job(settings, index: int, rep: int) -> Job:
 
 
 def optimizer_stop(optimizer) -> dict:
-    """The stopping rules that ended the optimizer's search (CMA-ES's ``stop()``, as pycma's),
-    ``{}`` while it goes on or for an optimizer without such rules."""
+    """The stopping rules that ended the optimizer's search (its ``stop()``, as pycma's),
+    ``{}`` while it goes on or for an optimizer without such rules (the step-based learners)."""
     stop = getattr(optimizer, "stop", None)
     return stop() if callable(stop) else {}
 

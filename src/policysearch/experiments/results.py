@@ -28,9 +28,9 @@ class SettingResult:
     mean_std: np.ndarray  # mean exploration std after the iteration's update
     diverged_at: np.ndarray  # (R,) iteration index of divergence, -1 if none
     final_means: list = field(default_factory=list)  # (R,) final search-distribution means
-    # (R,) why each repetition ended, for optimizers with stopping rules (CMA-ES): the rules that
-    # stopped it ("tolfun", "tolx+noeffectcoord", ...), else "budget", "target", "diverged" or
-    # "unfinished"; None for other optimizers or without a checkpoint
+    # (R,) why each repetition ended, for optimizers whose stopping rules are on (CMA-ES by default,
+    # any with stop_rules=True): the rules that stopped it ("tolfun", "tolx+noeffectcoord", ...),
+    # else "budget", "target", "diverged" or "unfinished"; None for others or without a checkpoint
     stop_reasons: list | None = None
     best_samples: list = field(default_factory=list)  # (R,) each repetition's best sample (None: none kept)
     best_returns: np.ndarray | None = None  # (R,) its return, -inf where none was kept
@@ -113,7 +113,7 @@ def result_from_disk(run_dir: Path, config: ExperimentConfig, jobs: list[Job] | 
             finals.append(np.asarray(job.optimizer.mean, dtype=float).copy())
             bests.append(job.best_theta)
             best_returns[job.repetition] = job.best_return
-            if callable(getattr(job.optimizer, "stop", None)):
+            if getattr(job.optimizer, "stopping_enabled", False):  # rules on, or an evaluation limit
                 reasons = reasons or ["unfinished"] * setting.repetitions
                 reasons[job.repetition] = _stop_reason(job)
         results[setting.key] = SettingResult(
@@ -195,7 +195,7 @@ def returns_with_divergence(res) -> np.ndarray:
 
 
 def stop_lines(run) -> list[str]:
-    """Why the repetitions of each setting whose optimizer has stopping rules (CMA-ES) ended:
+    """Why the repetitions of each setting whose optimizer's stopping rules are on ended:
     "stopped: tolfun 3/10, budget 7/10"; nothing for other optimizers."""
     lines = []
     for key, res in run.results.items():
@@ -209,10 +209,11 @@ def stop_lines(run) -> list[str]:
         lines.append(f"- `{key}` stopped: {parts}")
     if not lines:
         return []
-    return ["", "Why repetitions ended, for optimizers with stopping rules (CMA-ES: pycma's rules, e.g. *tolfun*: "
-            "the recent best and the last iteration's returns all lie within 1e-11; *tolx*: the search std fell "
-            "below 1e-11 of the initial one; see `policysearch.search.cmaes`). *budget*: the setting's iterations "
-            "or rollouts ran out; *target*: its stop_below was reached.", "", *lines]
+    return ["", "Why repetitions ended, for optimizers whose stopping rules are on (pycma's rules; CMA-ES by "
+            "default, others with stop_rules = true; e.g. *tolfun*: the recent best and the last iteration's "
+            "returns all lie within 1e-11; *tolx*: the search std fell below 1e-11 of the initial one; see "
+            "`policysearch.search.stopping`). *budget*: the setting's iterations or rollouts ran out; *target*: "
+            "its stop_below was reached.", "", *lines]
 
 
 def best_repetition(res, which: str = "final") -> int:

@@ -42,7 +42,8 @@ from policysearch.search.base import (
     restore_progress,
     saved_state,
 )
-from policysearch.search.cmaes_restarts import StoppingAndRestarts, check_stopping_config
+from policysearch.search.cmaes_restarts import StoppingAndRestarts, check_restart_config
+from policysearch.search.stopping import StoppingConfig, check_stopping_fields
 
 # Eigenvalues of C below this fraction of the largest are round-off (eigh is accurate to about
 # eps * |C|); they are raised to it so that C stays positive definite.
@@ -61,7 +62,7 @@ def _check_unit(name: str, value, low_open: bool = True) -> None:
 
 
 @dataclass(frozen=True)
-class CMAESConfig:
+class CMAESConfig(StoppingConfig):
     """Hyperparameters; ``None`` means the tutorial's default for the dimension ``n`` (Table 1)."""
 
     population_size: int | None = None  # eq. 48: lambda = 4 + floor(3 ln n)
@@ -75,22 +76,17 @@ class CMAESConfig:
     eigen_interval: int | None = None  # tutorial: decompose C every max(1, floor(1/(10 n (c_1 + c_mu)))) generations
     nonfinite: str = "raise"  # or "penalty": NaN/inf returns replaced (see search.base)
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
-    # Stopping rules (module docstring; pycma's defaults); a tolerance of 0 turns its rule off.
+    # The stopping rules' fields (tolfun, tolx, ..., max_evaluations: over all restarts) come from
+    # StoppingConfig (search.stopping); here on by default, as in pycma.
     stop_rules: bool = True  # False: no rule but max_evaluations (the optimizer never stops by itself)
-    tolfun: float = 1e-11
-    tolfunhist: float = 1e-12
-    tolx: float = 1e-11  # relative to sigma0 ([Han16] B.3: TolX is a multiple of sigma0)
-    tolstagnation: int | None = None  # generations; None: 100 + 100 n^1.5 / lambda (pycma)
-    tolconditioncov: float = 1e14
-    noeffect: bool = True  # the noeffectaxis and noeffectcoord rules
-    max_evaluations: int | None = None  # over all restarts; None: no limit
     # Restarts inside ask/tell (module docstring): None, "ipop" or "bipop".
     restarts: str | None = None
     max_restarts: int = 9  # IPOP's restarts, BIPOP's large-population ones (cma.fmin's maxrestarts)
     restart_box: tuple | None = None  # (low, high): each restart's mean uniform in [low, high]^n; None: initial mean
 
     def __post_init__(self) -> None:
-        check_stopping_config(self)
+        check_stopping_fields(self)
+        check_restart_config(self)
         check_int("population_size", self.population_size, 2, allow_none=True)
         check_int("mu", self.mu, 1, allow_none=True)
         check_int("eigen_interval", self.eigen_interval, 1, allow_none=True)
@@ -200,10 +196,7 @@ class CMAES(StoppingAndRestarts):
         rate = self.c_1 + self.c_mu  # C changes by about this fraction per generation
         self.eigen_interval = cfg.eigen_interval or (max(1, int(1 / (10 * n * rate))) if rate > 0 else 1)
         self.chi_n = math.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n**2))  # E|N(0,I)|, the tutorial's approximation
-        # pycma's defaults that depend on lambda: the length of the recent-best history and tolstagnation
-        self.history_length = int(10 + 30 * n / lam)
-        self.stagnation_generations = (cfg.tolstagnation if cfg.tolstagnation is not None
-                                       else int(100 + 100 * n**1.5 / lam))
+        self._set_history_constants(lam)
 
     @property
     def mean(self) -> np.ndarray:
@@ -291,12 +284,9 @@ class CMAES(StoppingAndRestarts):
         return saved_state(
             self, mean=self._mean, sigma=self.sigma, C=self.C, p_sigma=self.p_sigma, p_c=self.p_c, B=self.B, D=self.D,
             eigen_iteration=self.eigen_iteration, asked=self._asked,
-            population_size=self.population_size, x0=self.x0, sigma0=self.sigma0, C0=self.C0,
-            population_size0=self.population_size0, evaluations=self.evaluations, run_evaluations=self.run_evaluations,
-            recent_best=list(self._recent_best), best_sampled=np.array(self._best_sampled),
-            median_sampled=np.array(self._median_sampled), best_f=self._best_f, best_at=self._best_at,
-            stop=dict(self._stop), restart_pending=self._restart_pending, runs=[dict(r) for r in self.runs],
-            bipop=dict(self._bipop),
+            population_size=self.population_size, x0=self.x0, C0=self.C0,
+            population_size0=self.population_size0, **self._stopping_state(),
+            restart_pending=self._restart_pending, runs=[dict(r) for r in self.runs], bipop=dict(self._bipop),
         )
 
     @classmethod
@@ -316,13 +306,9 @@ class CMAES(StoppingAndRestarts):
         if "x0" not in state:
             opt.x0, opt.sigma0, opt.C0 = mean.copy(), opt.sigma, opt.C.copy()
             return opt
-        opt.x0, opt.sigma0, opt.C0 = np.array(state["x0"], dtype=float), float(state["sigma0"]), np.array(state["C0"], dtype=float)
+        opt.x0, opt.C0 = np.array(state["x0"], dtype=float), np.array(state["C0"], dtype=float)
         opt.population_size0 = int(state["population_size0"])
-        opt.evaluations, opt.run_evaluations = int(state["evaluations"]), int(state["run_evaluations"])
-        opt._recent_best = [float(v) for v in state["recent_best"]]
-        opt._best_sampled = [float(v) for v in np.asarray(state["best_sampled"], dtype=float)]
-        opt._median_sampled = [float(v) for v in np.asarray(state["median_sampled"], dtype=float)]
-        opt._best_f, opt._best_at = float(state["best_f"]), int(state["best_at"])
-        opt._stop, opt._restart_pending = dict(state["stop"]), bool(state["restart_pending"])
+        opt._restore_stopping(state)  # sigma0, evaluations, the histories, stop
+        opt._restart_pending = bool(state["restart_pending"])
         opt.runs, opt._bipop = [dict(r) for r in state["runs"]], dict(state["bipop"])
         return opt

@@ -41,12 +41,13 @@ from policysearch.search.base import (
     restore_progress,
     saved_state,
 )
+from policysearch.search.stopping import StoppingConfig, StoppingRules
 
 DISTRIBUTIONS = ("gaussian", "uniform")
 
 
 @dataclass(frozen=True)
-class FiniteDifferencesConfig:
+class FiniteDifferencesConfig(StoppingConfig):
     """Hyperparameters; defaults are the seed formula ([RS10] eq. 10-13) with PyBrain's step size."""
 
     learning_rate: float = 0.1  # PyBrain FiniteDifferences.learningRate (alpha)
@@ -59,6 +60,7 @@ class FiniteDifferencesConfig:
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the stopping-rule fields (search.stopping)
         check_positive("learning_rate", self.learning_rate)
         if self.n_samples is not None and (
             not isinstance(self.n_samples, (int, np.integer)) or isinstance(self.n_samples, bool) or self.n_samples < 1
@@ -79,7 +81,7 @@ class FiniteDifferencesConfig:
         return replace(cls(distribution="uniform", decay=0.999, bias_column=False, n_samples=10), **overrides)
 
 
-class FiniteDifferences:
+class FiniteDifferences(StoppingRules):
     """Ask/tell finite-difference gradient ascent; maximises returns.
 
     Args:
@@ -105,6 +107,7 @@ class FiniteDifferences:
         self.last_value: float | None = None  # beta[d], the regression's J(theta); None without bias column
         self._asked: np.ndarray | None = None
         self._deltas: np.ndarray | None = None
+        self._init_stopping(scale)
 
     @property
     def mean(self) -> np.ndarray:
@@ -153,12 +156,15 @@ class FiniteDifferences:
         self.last_gradient, self.last_value = grad, value
         self.iteration += 1
         self._asked = self._deltas = None
+        self._told(returns)
 
     def state_dict(self) -> dict:
-        return saved_state(self, mean=self._mean, std=self._scale, asked=self._asked, deltas=self._deltas)
+        return saved_state(self, mean=self._mean, std=self._scale, asked=self._asked, deltas=self._deltas,
+                           **self._stopping_state())
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "FiniteDifferences":
         opt = cls(state["mean"], state["std"], FiniteDifferencesConfig(**state["config"]))
         restore_progress(opt, state, "asked", "deltas")
+        opt._restore_stopping(state)
         return opt

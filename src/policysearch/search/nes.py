@@ -29,6 +29,7 @@ from policysearch.search.base import (
     saved_state,
 )
 from policysearch.search.shaping import rank_utilities
+from policysearch.search.stopping import StoppingConfig, StoppingRules
 
 
 def default_population_size(dim: int) -> int:
@@ -56,7 +57,7 @@ def _expm_symmetric(matrix: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class XNESConfig:
+class XNESConfig(StoppingConfig):
     """xNES hyperparameters; ``None`` means the dimension-dependent default of [WSG14] Table 1."""
 
     population_size: int | None = None  # Table 1: 4 + floor(3 ln d)
@@ -67,13 +68,14 @@ class XNESConfig:
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the stopping-rule fields (search.stopping)
         _check_common(self.population_size, self.eta_mu, self.nonfinite, self.penalty)
         for name in ("eta_sigma", "eta_B"):
             if getattr(self, name) is not None:
                 check_positive(name, getattr(self, name))
 
 
-class XNES:
+class XNES(StoppingRules):
     """Exponential NES with a full covariance ``(sigma B)(sigma B)^T``; maximises returns.
 
     Args:
@@ -95,6 +97,7 @@ class XNES:
         self.eta_sigma = float(cfg.eta_sigma or rate)
         self.eta_B = float(cfg.eta_B or rate)
         self.iteration = 0
+        self._init_stopping(std)
         self._asked: np.ndarray | None = None
         self._z: np.ndarray | None = None
 
@@ -148,9 +151,15 @@ class XNES:
         self._mean, self.sigma, self.B = mean, float(sigma), b
         self.iteration += 1
         self._asked = self._z = None
+        self._told(returns)
+
+    def _condition_exceeds(self, limit: float, std: np.ndarray) -> bool:
+        singular = np.linalg.svd(self.B, compute_uv=False)  # cov = sigma^2 B B^T: its condition is (s_max / s_min)^2
+        return bool(singular[0] > np.sqrt(limit) * singular[-1])
 
     def state_dict(self) -> dict:
-        return saved_state(self, mean=self._mean, sigma=self.sigma, B=self.B, asked=self._asked, z=self._z)
+        return saved_state(self, mean=self._mean, sigma=self.sigma, B=self.B, asked=self._asked, z=self._z,
+                           **self._stopping_state())
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "XNES":
@@ -158,11 +167,12 @@ class XNES:
         opt.sigma = float(state["sigma"])
         opt.B = np.array(state["B"], dtype=float).reshape(opt.dim, opt.dim)
         restore_progress(opt, state, "asked", "z")
+        opt._restore_stopping(state)
         return opt
 
 
 @dataclass(frozen=True)
-class SNESConfig:
+class SNESConfig(StoppingConfig):
     """SNES hyperparameters; ``None`` means the dimension-dependent default of [WSG14] Table 1."""
 
     population_size: int | None = None  # Table 1: 4 + floor(3 ln d)
@@ -172,12 +182,13 @@ class SNESConfig:
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the stopping-rule fields (search.stopping)
         _check_common(self.population_size, self.eta_mu, self.nonfinite, self.penalty)
         if self.eta_sigma is not None:
             check_positive("eta_sigma", self.eta_sigma)
 
 
-class SNES:
+class SNES(StoppingRules):
     """Separable NES over ``N(mu, diag sigma^2)``; maximises returns.
 
     Args:
@@ -193,6 +204,7 @@ class SNES:
         self.population_size = self.config.population_size or default_population_size(d)
         self.eta_sigma = float(self.config.eta_sigma or (3.0 + np.log(d)) / (5.0 * np.sqrt(d)))
         self.iteration = 0
+        self._init_stopping(self._std)
         self._asked: np.ndarray | None = None
         self._z: np.ndarray | None = None
 
@@ -229,12 +241,14 @@ class SNES:
         self._mean, self._std = mean, std
         self.iteration += 1
         self._asked = self._z = None
+        self._told(returns)
 
     def state_dict(self) -> dict:
-        return saved_state(self, mean=self._mean, std=self._std, asked=self._asked, z=self._z)
+        return saved_state(self, mean=self._mean, std=self._std, asked=self._asked, z=self._z, **self._stopping_state())
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "SNES":
         opt = cls(state["mean"], state["std"], SNESConfig(**state["config"]))
         restore_progress(opt, state, "asked", "z")
+        opt._restore_stopping(state)
         return opt

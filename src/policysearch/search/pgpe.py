@@ -91,6 +91,7 @@ from policysearch.search.base import (
     saved_state,
 )
 from policysearch.search.gaussian import DiagonalGaussian
+from policysearch.search.stopping import StoppingConfig, StoppingRules
 
 LITERATURE_INITIAL_STD = 2.0  # PyBrain pgpe.py PGPE.epsilon; the constructor's std wins
 BASELINE_DECAY = 0.9  # PyBrain pgpe.py: b <- 0.9 b + 0.1 rbar
@@ -98,7 +99,7 @@ UPDATES = ("pybrain", "normalized")
 
 
 @dataclass(frozen=True)
-class PGPEConfig:
+class PGPEConfig(StoppingConfig):
     """Hyperparameters; the defaults are PyBrain's ``PGPE`` (``pgpe.py``)."""
 
     learning_rate: float = 0.2  # PyBrain PGPE.learningRate (alpha_mu)
@@ -116,6 +117,7 @@ class PGPEConfig:
     damping: float | None = None  # normalized: CSA's d_s; None = half of [Han16] Table 1's d_sigma
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the stopping-rule fields (search.stopping)
         check_positive("learning_rate", self.learning_rate)
         check_positive("sigma_learning_rate", self.sigma_learning_rate)
         if not isinstance(self.n_pairs, (int, np.integer)) or isinstance(self.n_pairs, bool) or self.n_pairs < 1:
@@ -148,7 +150,7 @@ def centred_ranks(returns: np.ndarray) -> np.ndarray:
     return (below + ties / 2) / max(n - 1, 1) - 0.5 if n > 1 else np.zeros(n)
 
 
-class PGPE:
+class PGPE(StoppingRules):
     """Ask/tell PGPE over a diagonal Gaussian; maximises returns.
 
     Args:
@@ -170,6 +172,7 @@ class PGPE:
         self.path = np.zeros(self.distribution.dim) if self.config.update == "normalized" else None  # CSA's p
         self._asked: np.ndarray | None = None
         self._eps: np.ndarray | None = None
+        self._init_stopping(self.distribution.std)
 
     @property
     def mean(self) -> np.ndarray:
@@ -221,14 +224,15 @@ class PGPE:
                     mu_step, sigma_step = self._plain_steps(returns, m, b, eps, sigma)
                 new_mu, new_sigma = _stepped(cfg, mu, sigma, mu_step, sigma_step, self.std_min)
             new_baseline = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * mean(mean_return)
-        self._accept(new_mu, new_sigma, new_baseline, m)
+        self._accept(new_mu, new_sigma, new_baseline, m, returns)
 
-    def _accept(self, new_mu, new_sigma, new_baseline: float, best: float) -> None:
+    def _accept(self, new_mu, new_sigma, new_baseline: float, best: float, returns: np.ndarray) -> None:
         check_finite_state("PGPE", mean=new_mu, std=new_sigma, baseline=np.array(new_baseline))
         self.distribution = DiagonalGaussian._trusted(new_mu, new_sigma)  # finite, and sigma >= std_min > 0
         self.baseline, self.best = float(new_baseline), best
         self.iteration += 1
         self._asked = self._eps = None
+        self._told(returns)
 
     @staticmethod
     def tell_many(optimizers: list, thetas: list, returns: list) -> list:
@@ -259,7 +263,7 @@ class PGPE:
             new_mus, new_sigmas = _stepped(cfg, mus, sigmas, mu_steps, sigma_steps, floors)
         new_baselines = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * mean((returns_[:, :n] + returns_[:, n:]) / 2, axis=1)
         return each_outcome(outcomes, [(k, partial(optimizers[k]._accept, new_mus[row].copy(), new_sigmas[row].copy(),
-                                                   float(new_baselines[row]), float(best[row])))
+                                                   float(new_baselines[row]), float(best[row]), returns_[row]))
                                        for row, (k, _, _) in enumerate(batch)])
 
     def _tell_normalized(self, returns) -> None:
@@ -290,6 +294,7 @@ class PGPE:
         self.best = top if self.best is None else max(self.best, top)
         self.iteration += 1
         self._asked = self._eps = None
+        self._told(returns)
 
     @property
     def csa_constants(self) -> tuple[float, float]:
@@ -313,6 +318,7 @@ class PGPE:
         return saved_state(
             self, mean=self.distribution.mean, std=self.distribution.std, std_min=self.std_min,
             baseline=self.baseline, best=self.best, asked=self._asked, eps=self._eps, path=self.path,
+            **self._stopping_state(),
         )
 
     @classmethod
@@ -325,6 +331,7 @@ class PGPE:
         if opt.config.update == "normalized" and opt.path is None:
             raise ValueError('PGPE state with update="normalized" lacks its CSA path')
         restore_progress(opt, state, "asked", "eps")
+        opt._restore_stopping(state)
         return opt
 
 

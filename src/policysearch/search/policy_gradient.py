@@ -42,12 +42,13 @@ from policysearch.search.baselines import (
     normalize_returns,
 )
 from policysearch.search.gaussian import DiagonalGaussian
+from policysearch.search.stopping import StoppingConfig, StoppingRules
 
 STD_PARAMETERIZATIONS = ("std", "log")
 
 
 @dataclass(frozen=True)
-class PolicyGradientConfig:
+class PolicyGradientConfig(StoppingConfig):
     """Hyperparameters; the defaults are the homework's part (c) settings."""
 
     learning_rate: float = 0.1  # [HW] c: alpha = 0.1
@@ -64,6 +65,7 @@ class PolicyGradientConfig:
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the stopping-rule fields (search.stopping)
         check_positive("learning_rate", self.learning_rate)
         if self.std_learning_rate is not None:
             check_positive("std_learning_rate", self.std_learning_rate)
@@ -78,7 +80,7 @@ class PolicyGradientConfig:
             check_positive("max_std_change", self.max_std_change)
 
 
-class PolicyGradient:
+class PolicyGradient(StoppingRules):
     """Ask/tell policy-gradient search; maximises returns.
 
     Args:
@@ -94,6 +96,7 @@ class PolicyGradient:
         self.iteration = 0
         self._asked: np.ndarray | None = None
         self.last_gradient: np.ndarray | None = None
+        self._init_stopping(self.distribution.std)
 
     @property
     def mean(self) -> np.ndarray:
@@ -127,14 +130,15 @@ class PolicyGradient:
         with np.errstate(over="ignore", invalid="ignore"):
             grad = self.gradient(thetas, returns)
             mean, std = _step(self.config, self.distribution.mean, self.distribution.std, grad)
-        self._accept(mean, std, grad)
+        self._accept(mean, std, grad, returns)
 
-    def _accept(self, mean: np.ndarray, std: np.ndarray, grad: np.ndarray) -> None:
+    def _accept(self, mean: np.ndarray, std: np.ndarray, grad: np.ndarray, returns: np.ndarray) -> None:
         check_finite_state("PolicyGradient", mean=mean, std=std)
         self.distribution = DiagonalGaussian._trusted(mean, np.broadcast_to(std, mean.shape).copy())
         self.last_gradient = grad
         self.iteration += 1
         self._asked = None
+        self._told(returns)
 
     @staticmethod
     def tell_many(optimizers: list, thetas: list, returns: list) -> list:
@@ -168,15 +172,18 @@ class PolicyGradient:
                 grads = grads / fisher[:, : grads.shape[1]]
             new_means, new_stds = _step(cfg, means, stds, grads)
         return each_outcome(outcomes, [(k, partial(optimizers[k]._accept, new_means[row].copy(), new_stds[row],
-                                                   grads[row].copy())) for row, (k, _, _) in enumerate(ready)])
+                                                   grads[row].copy(), returns_[row]))
+                                       for row, (k, _, _) in enumerate(ready)])
 
     def state_dict(self) -> dict:
-        return saved_state(self, mean=self.distribution.mean, std=self.distribution.std, asked=self._asked)
+        return saved_state(self, mean=self.distribution.mean, std=self.distribution.std, asked=self._asked,
+                           **self._stopping_state())
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "PolicyGradient":
         opt = cls(state["mean"], state["std"], PolicyGradientConfig(**state["config"]))
         restore_progress(opt, state, "asked")
+        opt._restore_stopping(state)
         return opt
 
 

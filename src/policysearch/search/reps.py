@@ -24,6 +24,7 @@ from policysearch._validation import check_int, check_positive
 from policysearch.search.base import check_nonfinite_policy
 from policysearch.search.gaussian import weighted_ml
 from policysearch.search.lbfgsb import lbfgsb
+from policysearch.search.stopping import StoppingConfig
 from policysearch.search.weighted import WeightedMLSearch
 
 _KL_RTOL = 1e-6  # dual solutions must meet KL = epsilon to this relative accuracy (tests ask 1e-5 absolute)
@@ -138,7 +139,7 @@ def reps_weights(returns, epsilon: float, eta_min: float = 1e-8) -> tuple[np.nda
 
 
 @dataclass(frozen=True)
-class REPSConfig:
+class REPSConfig(StoppingConfig):
     """Hyperparameters of episodic REPS."""
 
     epsilon: float = 1.0  # [TH] episode-based default (best 0.9); bolero 2.0, mushroom-rl LQR example 0.5
@@ -151,6 +152,7 @@ class REPSConfig:
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the stopping-rule fields (search.stopping)
         check_positive("epsilon", self.epsilon)
         check_int("n_samples", self.n_samples, 2)
         check_int("reuse_iterations", self.reuse_iterations, 0)

@@ -31,6 +31,7 @@ from policysearch.search.base import (
     saved_state,
 )
 from policysearch.search.gaussian import FullGaussian, weighted_ml
+from policysearch.search.stopping import StoppingConfig, StoppingRules
 
 WEIGHTINGS = ("exponential", "cem")
 
@@ -59,7 +60,7 @@ def exponential_weights(returns: np.ndarray, beta: float, from_std: bool = False
     return w / w.sum()
 
 
-class WeightedMLSearch:
+class WeightedMLSearch(StoppingRules):
     """Shared by the sample-weighting methods (RWR, PoWER, PI^BB, REPS): a ``FullGaussian``,
     ask/tell checks, the refit that each method's ``_update`` computes, state for bit-for-bit
     resume. ``mean``, ``std`` and ``cov`` return copies."""
@@ -73,6 +74,7 @@ class WeightedMLSearch:
         self.iteration = 0
         self._asked: np.ndarray | None = None
         self.last_weights: np.ndarray | None = None
+        self._init_stopping(self.distribution.std)
 
     @property
     def mean(self) -> np.ndarray:
@@ -102,6 +104,11 @@ class WeightedMLSearch:
         self.distribution = self._refit(mean, cov)
         self.iteration += 1
         self._asked = None
+        self._told(returns)
+
+    def _condition_exceeds(self, limit: float, std: np.ndarray) -> bool:
+        singular = np.linalg.svd(self.distribution.cholesky, compute_uv=False)  # cov = L L^T: (s_max / s_min)^2
+        return bool(singular[0] > np.sqrt(limit) * singular[-1])
 
     def _refit(self, mean: np.ndarray, cov: np.ndarray) -> FullGaussian:
         """The next search distribution from the update's finite ``mean (d,)`` and ``cov (d, d)``."""
@@ -115,18 +122,20 @@ class WeightedMLSearch:
         return self.config.regularization * float(np.mean(self.distribution.std**2))
 
     def state_dict(self) -> dict:
-        return saved_state(self, mean=self.distribution.mean, cholesky=self.distribution.cholesky, asked=self._asked)
+        return saved_state(self, mean=self.distribution.mean, cholesky=self.distribution.cholesky, asked=self._asked,
+                           **self._stopping_state())
 
     @classmethod
     def from_state_dict(cls, state: dict):
         opt = cls(state["mean"], 1.0, cls.Config(**state["config"]))
         opt.distribution = FullGaussian(state["mean"], cholesky=state["cholesky"])
         restore_progress(opt, state, "asked")
+        opt._restore_stopping(state)
         return opt
 
 
 @dataclass(frozen=True)
-class RWRConfig:
+class RWRConfig(StoppingConfig):
     """Hyperparameters of episodic reward-weighted regression."""
 
     beta: float = 0.7  # mushroom-rl examples/lqr_bbo.py; tune it to the return scale (or beta_from_std)
@@ -138,6 +147,7 @@ class RWRConfig:
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the stopping-rule fields (search.stopping)
         check_positive("beta", self.beta)
         _check_common(self)
 
@@ -155,7 +165,7 @@ class RWR(WeightedMLSearch):
 
 
 @dataclass(frozen=True)
-class PoWERConfig:
+class PoWERConfig(StoppingConfig):
     """Hyperparameters of episodic PoWER with constant exploration."""
 
     n_samples: int = 1  # [KP09] example code: one new rollout per update
@@ -166,6 +176,7 @@ class PoWERConfig:
     penalty: float | None = None
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the stopping-rule fields (search.stopping)
         check_int("n_best", self.n_best, 1)
         check_positive("beta", self.beta)
         _check_common(self)
@@ -226,7 +237,7 @@ class PoWER(WeightedMLSearch):
 
 
 @dataclass(frozen=True)
-class PIBBConfig:
+class PIBBConfig(StoppingConfig):
     """Hyperparameters of PI^BB (and CEM-style weighting with ``weighting="cem"``)."""
 
     n_samples: int = 15  # dmpbbo demoOptimizationTask.cpp: 15 samples per update
@@ -241,6 +252,7 @@ class PIBBConfig:
     penalty: float | None = None
 
     def __post_init__(self) -> None:
+        super().__post_init__()  # the stopping-rule fields (search.stopping)
         check_choice("weighting", self.weighting, WEIGHTINGS)
         check_positive("eliteness", self.eliteness)
         if not 0.0 < self.elite_fraction <= 1.0:

@@ -1,0 +1,236 @@
+"""Stopping rules for every episodic optimizer (the mixin ``StoppingRules`` and its config fields
+``StoppingConfig``), as pycma defines them ([Han16] Appendix B.3 "termination criteria"; pycma
+4.6's names and default thresholds, its ``CMAEvolutionStrategy.stop()``).
+
+After each ``tell``, ``stop()`` returns the rules that hold, ``{}`` while none does. f = -return
+throughout; n the dimension, lambda the samples told per generation, sigma0 the initial std (the
+geometric mean of a vector):
+
+    tolfun          range of the recent best f (the last 10 + 30 n / lambda generations) and range
+                    of this generation's f both < tolfun (1e-11); with one sample a generation, a
+                    full history of them
+    tolfunhist      at least 10 recent best f recorded and their range < tolfunhist (1e-12)
+    tolx            every marginal std < tolx sigma0 (1e-11 sigma0; CMA-ES: and |sigma p_c,i|)
+    tolstagnation   over the last tolstagnation (100 + 100 n^1.5 / lambda) generations the medians of
+                    the best and of the median f of its recent half are no better than of its older half
+    tolconditioncov condition number of the covariance > 1e14
+    noeffectcoord   m_i + 0.2 std_i == m_i for some coordinate i
+    noeffectaxis    (CMA-ES only: it keeps the eigendecomposition) m + 0.1 sigma D_i b_i == m
+    maxfevals       evaluations >= max_evaluations, when given
+
+The rules are on by default for CMA-ES (as pycma) and off (``stop_rules=False``) for the others,
+whose literature runs a fixed budget: the reproductions' learning curves keep their length.
+``max_evaluations`` applies either way. A stopped optimizer still asks and tells; the runner ends
+the repetition (``experiments.jobs.mark_done``). CMA-ES adds restarts on top
+(``search.cmaes_restarts``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from policysearch._validation import check_int
+
+EPS = float(np.finfo(float).eps)
+
+
+@dataclass(frozen=True)
+class StoppingConfig:
+    """The stopping-rule fields every episodic optimizer's config inherits (module docstring); a
+    tolerance of 0 turns its rule off."""
+
+    stop_rules: bool = False  # True: the rules below end the search (CMA-ES: True, as pycma)
+    tolfun: float = 1e-11
+    tolfunhist: float = 1e-12
+    tolx: float = 1e-11  # relative to sigma0 ([Han16] B.3: TolX is a multiple of sigma0)
+    tolstagnation: int | None = None  # generations; None: 100 + 100 n^1.5 / lambda (pycma)
+    tolconditioncov: float = 1e14
+    noeffect: bool = True  # the noeffectcoord (and CMA-ES's noeffectaxis) rules
+    max_evaluations: int | None = None  # None: no limit
+
+    def __post_init__(self) -> None:
+        check_stopping_fields(self)
+
+
+def check_stopping_fields(cfg) -> None:
+    """Validate the ``StoppingConfig`` fields (ValueError naming the expected form)."""
+    for name in ("stop_rules", "noeffect"):
+        if not isinstance(getattr(cfg, name), (bool, np.bool_)):
+            raise ValueError(f"{name} must be True or False, got {getattr(cfg, name)!r}")
+    for name in ("tolfun", "tolfunhist", "tolx", "tolconditioncov"):
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not (
+                0 <= value < math.inf):
+            raise ValueError(f"{name} must be a finite number >= 0 (0 turns the rule off), got {value!r}")
+    check_int("tolstagnation", cfg.tolstagnation, 0, allow_none=True)
+    check_int("max_evaluations", cfg.max_evaluations, 1, allow_none=True)
+
+
+class StoppingRules:
+    """The stopping rules of an optimizer (module docstring). Its class has ``config`` (with the
+    ``StoppingConfig`` fields), ``iteration``, ``mean`` and ``std``; its ``__init__`` calls
+    ``_init_stopping(std)``, its ``tell`` ends with ``_told(returns)`` and its
+    state carries ``_stopping_state()`` (``_restore_stopping`` reads it back). A full covariance
+    overrides ``_condition_exceeds``."""
+
+    def _init_stopping(self, std: np.ndarray) -> None:
+        self.sigma0 = float(np.exp(np.mean(np.log(std))))  # tolx's scale
+        self.evaluations = 0
+        self._stop: dict = {}
+        self._history_population = 0  # lambda the history constants were set for
+        self._new_run_history()
+
+    def _search_dim(self) -> int:
+        """n: the optimizer's ``dim`` where it has one (CMA-ES, NES), else the mean's length."""
+        dim = getattr(self, "dim", None)
+        return dim if dim is not None else self.mean.shape[0]
+
+    def stop(self) -> dict:
+        """The stopping rules that ended the search, ``{rule: value}`` (as pycma's ``es.stop()``);
+        ``{}`` while it goes on."""
+        return dict(self._stop)
+
+    @property
+    def stopping_enabled(self) -> bool:
+        """Can ``stop()`` become non-empty (rules on, or an evaluation limit)?"""
+        return bool(self.config.stop_rules or self.config.max_evaluations is not None)
+
+    def _set_history_constants(self, lam: int) -> None:
+        """pycma's defaults that depend on lambda: the recent-best history length and tolstagnation."""
+        n, cfg = self._search_dim(), self.config
+        self._history_population = lam
+        self.history_length = int(10 + 30 * n / lam)
+        self.stagnation_generations = (cfg.tolstagnation if cfg.tolstagnation is not None
+                                       else int(100 + 100 * n**1.5 / lam))
+
+    def _new_run_history(self) -> None:
+        """The f-value histories the stopping rules read, empty at the start of each run."""
+        self.run_evaluations = 0
+        self._recent_best: list[float] = []  # best f of the last history_length generations, newest first
+        self._best_sampled: list[float] = []  # every 5th generation's best f, newest first (pycma's histbest)
+        self._median_sampled: list[float] = []  # and its median f (histmedian)
+        self._best_f = math.inf  # best f of this run, and the run's evaluations when it was found
+        self._best_at = 0
+
+    def _told(self, returns: np.ndarray) -> None:
+        """The end of ``tell``, with the (finite) returns ``(N,)`` it used: ``_after_generation``.
+        Without rules or limit only the evaluations are counted."""
+        if not self.stopping_enabled:
+            self.evaluations += returns.shape[0]
+            return
+        self._after_generation(-returns, int(np.argmax(returns)))
+
+    def _after_generation(self, f: np.ndarray, best: int) -> None:
+        """Record the generation's f-values ``(N,)`` (``best``: index of the best) and test the rules."""
+        self._record_generation(f, best)
+        reasons = self._stopping_rules(f)
+        if reasons:
+            self._stop = reasons
+
+    def _record_generation(self, f: np.ndarray, best: int) -> None:
+        if f.shape[0] != self._history_population:
+            self._set_history_constants(f.shape[0])
+        self.evaluations += f.shape[0]
+        if f[best] < self._best_f:  # pycma's best.evals: the evaluation that found the best so far
+            self._best_f, self._best_at = float(f[best]), self.run_evaluations + best + 1
+        self.run_evaluations += f.shape[0]
+        self._recent_best.insert(0, float(f[best]))
+        del self._recent_best[self.history_length:]
+        if self.iteration % 5 == 0:  # pycma samples the long histories every 5th generation
+            self._best_sampled.insert(0, float(f[best]))
+            self._median_sampled.insert(0, float(np.median(f)))
+            del self._best_sampled[20_000:], self._median_sampled[20_000:]
+
+    # ---- the rules ------------------------------------------------------------------------------
+    def _iteration_limit(self) -> int | None:
+        """A run's generation limit (CMA-ES's BIPOP small runs), None: none."""
+        return None
+
+    def _extra_tolx_spread(self) -> float:
+        """A spread besides the marginal stds that tolx needs below its bound (CMA-ES: sigma p_c)."""
+        return 0.0
+
+    def _condition_exceeds(self, limit: float, std: np.ndarray) -> bool:
+        """Condition number of the covariance > ``limit``; a diagonal one: (max std / min std)^2."""
+        return bool(std.max() > math.sqrt(limit) * std.min())
+
+    def _noeffect_rules(self, out: dict, std: np.ndarray, smallest: float) -> None:
+        """noeffectcoord (module docstring) into ``out``."""
+        m = self.mean
+        if 0.2 * smallest <= 2 * EPS * float(np.abs(m).max()):  # x + d == x needs |d| <= eps |x|: cheap test first
+            coords = np.flatnonzero(m == m + 0.2 * std)
+            if coords.size:
+                out["noeffectcoord"] = [int(c) for c in coords]
+
+    def _stopping_rules(self, f: np.ndarray) -> dict:
+        """``{rule: value}`` of the rules that hold after this generation (module docstring)."""
+        cfg, out = self.config, {}
+        if cfg.max_evaluations is not None and self.evaluations >= cfg.max_evaluations:
+            out["maxfevals"] = self.evaluations
+        limit = self._iteration_limit()
+        if limit is not None and self.iteration >= limit:
+            out["maxiter"] = limit
+        if not cfg.stop_rules:
+            return out
+        recent = self._recent_best
+        history_range = max(recent) - min(recent)
+        # one sample a generation (PoWER) has no spread of its own: the whole history must be flat
+        whole = f.shape[0] > 1 or len(recent) == self.history_length
+        if cfg.tolfun and whole and history_range < cfg.tolfun and float(np.ptp(f)) < cfg.tolfun:
+            out["tolfun"] = cfg.tolfun
+        if cfg.tolfunhist and len(recent) > 9 and history_range < cfg.tolfunhist:
+            out["tolfunhist"] = cfg.tolfunhist
+        std = self.std
+        smallest, largest = float(std.min()), float(std.max())
+        tolx = cfg.tolx * self.sigma0
+        if cfg.tolx and largest < tolx and self._extra_tolx_spread() < tolx:
+            out["tolx"] = largest
+        if self._stagnated(f.shape[0]):
+            out["tolstagnation"] = self.stagnation_generations
+        if cfg.tolconditioncov and self._condition_exceeds(cfg.tolconditioncov, std):
+            out["tolconditioncov"] = cfg.tolconditioncov
+        if cfg.noeffect:
+            self._noeffect_rules(out, std, smallest)
+        return out
+
+    def _stagnated(self, lam: int) -> bool:
+        """pycma's tolstagnation: the medians of the sampled best and median f over the newest
+        ``l`` samples are no better than over the ``l`` before them (each sample is 5 generations,
+        ``l`` covers half of tolstagnation generations), no new best for half of them, and the
+        run is long enough (more than ``n (5 + 100 / lambda)`` generations, over 100 samples)."""
+        T = self.stagnation_generations
+        if not T:
+            return False
+        best, median = self._best_sampled, self._median_sampled
+        span = max(T / 5 / 2, len(best) / 10)
+        if span > self.iteration:
+            return False
+        span = int(span)
+        return bool(self.iteration > self._search_dim() * (5 + 100 / lam) and (self.run_evaluations - self._best_at) / lam > T / 2
+                    and len(best) > 100 and 2 * span < len(best)
+                    and np.median(median[:span]) >= np.median(median[span:2 * span])
+                    and np.median(best[:span]) >= np.median(best[span:2 * span]))
+
+    # ---- state ----------------------------------------------------------------------------------
+    def _stopping_state(self) -> dict:
+        """What ``state_dict`` saves of the rules' histories (plain data)."""
+        return dict(sigma0=self.sigma0, evaluations=self.evaluations, run_evaluations=self.run_evaluations,
+                    recent_best=list(self._recent_best), best_sampled=np.array(self._best_sampled),
+                    median_sampled=np.array(self._median_sampled), best_f=self._best_f, best_at=self._best_at,
+                    stop=dict(self._stop))
+
+    def _restore_stopping(self, state: dict) -> None:
+        """Read ``_stopping_state()`` back from ``state``; a state of older code (no histories) keeps
+        them empty."""
+        if "evaluations" not in state:
+            return
+        self.sigma0 = float(state["sigma0"])
+        self.evaluations, self.run_evaluations = int(state["evaluations"]), int(state["run_evaluations"])
+        self._recent_best = [float(v) for v in state["recent_best"]]
+        self._best_sampled = [float(v) for v in np.asarray(state["best_sampled"], dtype=float)]
+        self._median_sampled = [float(v) for v in np.asarray(state["median_sampled"], dtype=float)]
+        self._best_f, self._best_at = float(state["best_f"]), int(state["best_at"])
+        self._stop = dict(state["stop"])
