@@ -77,7 +77,8 @@ def test_noeffectcoord_where_the_std_no_longer_moves_the_mean(name):
 def test_the_condition_number_of_each_search_distribution(name):
     std = np.array([1.0, 1.0, 1e-5])  # condition number of the covariance 1e10
     opt = make_optimizer(name, {"stop_rules": True}, 3, 0.0, std)
-    assert opt._condition_exceeds(1e9, opt.std) and not opt._condition_exceeds(1e11, opt.std)
+    spread = (float(opt.std.min()), float(opt.std.max()))
+    assert opt._condition_exceeds(1e9, *spread) and not opt._condition_exceeds(1e11, *spread)
 
 
 @pytest.mark.parametrize("name", ["xnes", "snes", "pgpe", "finite-differences", "power"])
@@ -101,8 +102,13 @@ def test_full_covariance_condition_is_that_of_the_covariance_not_its_diagonal():
     opt = PIBB(np.zeros(2), 1.0, stop_rules=True)
     rho = 1 - 1e-15  # eigenvalues 1 +- rho: condition about 2e15
     opt.distribution = FullGaussian(np.zeros(2), np.array([[1.0, rho], [rho, 1.0]]))
-    assert np.ptp(opt.std) < 1e-12 and opt._condition_exceeds(1e14, opt.std)
-    assert not opt._condition_exceeds(1e16, opt.std)
+    spread = (float(opt.std.min()), float(opt.std.max()))
+    assert spread[1] - spread[0] < 1e-12 and opt._condition_exceeds(1e14, *spread)
+    assert not opt._condition_exceeds(1e16, *spread)
+    opt.iteration = 3  # the exact test runs every 10th generation; the diagonal's bound cannot see this one
+    assert not opt._condition_exceeds(1e14, *spread)
+    opt.iteration = 10
+    assert opt._condition_exceeds(1e14, *spread)
 
 
 def test_tolx_when_the_search_std_collapses():
@@ -182,3 +188,14 @@ def test_the_runner_ends_stopped_repetitions_and_names_the_reason(tmp_path):
     text = "\n".join(stop_lines(result))
     assert "`on` stopped: " in text and "`off`" not in text
     assert "stopped: " in result.summary_path.read_text()
+
+
+def test_the_sampled_median_is_numpys():
+    from policysearch.search import SNES
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 6, 15):
+        opt = SNES(np.zeros(2), 1.0, stop_rules=True)
+        f = rng.standard_normal(n) * 10.0 ** rng.integers(-5, 5)
+        opt._record_generation(f, int(np.argmin(f)))
+        assert opt._median_sampled == [float(np.median(f))]

@@ -86,7 +86,7 @@ class StoppingAndRestarts(StoppingRules):
     def _extra_tolx_spread(self) -> float:
         return float(np.abs(self.p_c).max()) * self.sigma
 
-    def _condition_exceeds(self, limit: float, std: np.ndarray) -> bool:
+    def _condition_exceeds(self, limit: float, smallest: float, largest: float) -> bool:
         return bool(self.D[-1] > math.sqrt(limit) * self.D[0])  # D ascending (eigh)
 
     def _noeffect_rules(self, out: dict, std: np.ndarray, smallest: float) -> None:

@@ -29,7 +29,7 @@ from policysearch.search.base import (
     saved_state,
 )
 from policysearch.search.shaping import rank_utilities
-from policysearch.search.stopping import StoppingConfig, StoppingRules
+from policysearch.search.stopping import StoppingConfig, StoppingRules, full_condition_exceeds
 
 
 def default_population_size(dim: int) -> int:
@@ -153,9 +153,8 @@ class XNES(StoppingRules):
         self._asked = self._z = None
         self._told(returns)
 
-    def _condition_exceeds(self, limit: float, std: np.ndarray) -> bool:
-        singular = np.linalg.svd(self.B, compute_uv=False)  # cov = sigma^2 B B^T: its condition is (s_max / s_min)^2
-        return bool(singular[0] > np.sqrt(limit) * singular[-1])
+    def _condition_exceeds(self, limit: float, smallest: float, largest: float) -> bool:
+        return full_condition_exceeds(self, limit, smallest, largest, lambda: self.B)  # cov = sigma^2 B B^T
 
     def state_dict(self) -> dict:
         return saved_state(self, mean=self._mean, sigma=self.sigma, B=self.B, asked=self._asked, z=self._z,

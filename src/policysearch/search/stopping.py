@@ -13,7 +13,8 @@ geometric mean of a vector):
     tolx            every marginal std < tolx sigma0 (1e-11 sigma0; CMA-ES: and |sigma p_c,i|)
     tolstagnation   over the last tolstagnation (100 + 100 n^1.5 / lambda) generations the medians of
                     the best and of the median f of its recent half are no better than of its older half
-    tolconditioncov condition number of the covariance > 1e14
+    tolconditioncov condition number of the covariance > 1e14 (a full one: exactly every 10th
+                    generation, its diagonal's bound in between)
     noeffectcoord   m_i + 0.2 std_i == m_i for some coordinate i
     noeffectaxis    (CMA-ES only: it keeps the eigendecomposition) m + 0.1 sigma D_i b_i == m
     maxfevals       evaluations >= max_evaluations, when given
@@ -67,6 +68,22 @@ def check_stopping_fields(cfg) -> None:
             raise ValueError(f"{name} must be a finite number >= 0 (0 turns the rule off), got {value!r}")
     check_int("tolstagnation", cfg.tolstagnation, 0, allow_none=True)
     check_int("max_evaluations", cfg.max_evaluations, 1, allow_none=True)
+
+
+CONDITION_INTERVAL = 10  # generations between exact condition numbers of a full covariance
+
+
+def full_condition_exceeds(opt, limit: float, smallest: float, largest: float, factor) -> bool:
+    """``_condition_exceeds`` of a full covariance ``A A^T``: at least (largest / smallest)^2 (its
+    diagonal's ratio bounds it from below), exactly ``(s_max / s_min)^2`` from the singular values
+    of the factor ``factor()`` ``(d, d)`` every CONDITION_INTERVAL generations (pycma, too, reads
+    a lazily refreshed eigendecomposition)."""
+    if largest > math.sqrt(limit) * smallest:
+        return True
+    if opt.iteration % CONDITION_INTERVAL:
+        return False
+    singular = np.linalg.svd(factor(), compute_uv=False)
+    return bool(singular[0] > math.sqrt(limit) * singular[-1])
 
 
 class StoppingRules:
@@ -131,17 +148,20 @@ class StoppingRules:
             self._stop = reasons
 
     def _record_generation(self, f: np.ndarray, best: int) -> None:
-        if f.shape[0] != self._history_population:
-            self._set_history_constants(f.shape[0])
-        self.evaluations += f.shape[0]
-        if f[best] < self._best_f:  # pycma's best.evals: the evaluation that found the best so far
-            self._best_f, self._best_at = float(f[best]), self.run_evaluations + best + 1
-        self.run_evaluations += f.shape[0]
-        self._recent_best.insert(0, float(f[best]))
+        n = f.shape[0]
+        if n != self._history_population:
+            self._set_history_constants(n)
+        self.evaluations += n
+        top = float(f[best])
+        if top < self._best_f:  # pycma's best.evals: the evaluation that found the best so far
+            self._best_f, self._best_at = top, self.run_evaluations + best + 1
+        self.run_evaluations += n
+        self._recent_best.insert(0, top)
         del self._recent_best[self.history_length:]
         if self.iteration % 5 == 0:  # pycma samples the long histories every 5th generation
-            self._best_sampled.insert(0, float(f[best]))
-            self._median_sampled.insert(0, float(np.median(f)))
+            ordered = sorted(f.tolist())  # np.median's value, bit for bit, without its 15 us of wrappers
+            self._best_sampled.insert(0, top)
+            self._median_sampled.insert(0, ordered[n // 2] if n % 2 else (ordered[n // 2 - 1] + ordered[n // 2]) / 2)
             del self._best_sampled[20_000:], self._median_sampled[20_000:]
 
     # ---- the rules ------------------------------------------------------------------------------
@@ -153,14 +173,16 @@ class StoppingRules:
         """A spread besides the marginal stds that tolx needs below its bound (CMA-ES: sigma p_c)."""
         return 0.0
 
-    def _condition_exceeds(self, limit: float, std: np.ndarray) -> bool:
-        """Condition number of the covariance > ``limit``; a diagonal one: (max std / min std)^2."""
-        return bool(std.max() > math.sqrt(limit) * std.min())
+    def _condition_exceeds(self, limit: float, smallest: float, largest: float) -> bool:
+        """Condition number of the covariance > ``limit``, given the smallest and largest marginal
+        std; a diagonal covariance: (largest / smallest)^2."""
+        return largest > math.sqrt(limit) * smallest
 
     def _noeffect_rules(self, out: dict, std: np.ndarray, smallest: float) -> None:
         """noeffectcoord (module docstring) into ``out``."""
         m = self.mean
-        if 0.2 * smallest <= 2 * EPS * float(np.abs(m).max()):  # x + d == x needs |d| <= eps |x|: cheap test first
+        # x + d == x needs |d| <= eps |x| (half an ulp): a cheap necessary test skips the exact one
+        if 0.2 * smallest <= 2 * EPS * float(np.maximum.reduce(np.abs(m))):
             coords = np.flatnonzero(m == m + 0.2 * std)
             if coords.size:
                 out["noeffectcoord"] = [int(c) for c in coords]
@@ -176,21 +198,25 @@ class StoppingRules:
         if not cfg.stop_rules:
             return out
         recent = self._recent_best
-        history_range = max(recent) - min(recent)
         # one sample a generation (PoWER) has no spread of its own: the whole history must be flat
-        whole = f.shape[0] > 1 or len(recent) == self.history_length
-        if cfg.tolfun and whole and history_range < cfg.tolfun and float(np.ptp(f)) < cfg.tolfun:
-            out["tolfun"] = cfg.tolfun
-        if cfg.tolfunhist and len(recent) > 9 and history_range < cfg.tolfunhist:
-            out["tolfunhist"] = cfg.tolfunhist
+        flat_now = bool(cfg.tolfun) and (f.shape[0] > 1 or len(recent) == self.history_length) and float(
+            np.maximum.reduce(f) - np.minimum.reduce(f)) < cfg.tolfun
+        long_enough = bool(cfg.tolfunhist) and len(recent) > 9
+        # the history's range is at least its newest step: a pass over it only where it can decide
+        if (flat_now or long_enough) and (len(recent) < 2 or abs(recent[0] - recent[1]) < max(cfg.tolfun, cfg.tolfunhist)):
+            history_range = max(recent) - min(recent)
+            if flat_now and history_range < cfg.tolfun:
+                out["tolfun"] = cfg.tolfun
+            if long_enough and history_range < cfg.tolfunhist:
+                out["tolfunhist"] = cfg.tolfunhist
         std = self.std
-        smallest, largest = float(std.min()), float(std.max())
+        smallest, largest = float(np.minimum.reduce(std)), float(np.maximum.reduce(std))
         tolx = cfg.tolx * self.sigma0
         if cfg.tolx and largest < tolx and self._extra_tolx_spread() < tolx:
             out["tolx"] = largest
         if self._stagnated(f.shape[0]):
             out["tolstagnation"] = self.stagnation_generations
-        if cfg.tolconditioncov and self._condition_exceeds(cfg.tolconditioncov, std):
+        if cfg.tolconditioncov and self._condition_exceeds(cfg.tolconditioncov, smallest, largest):
             out["tolconditioncov"] = cfg.tolconditioncov
         if cfg.noeffect:
             self._noeffect_rules(out, std, smallest)

@@ -31,7 +31,7 @@ from policysearch.search.base import (
     saved_state,
 )
 from policysearch.search.gaussian import FullGaussian, weighted_ml
-from policysearch.search.stopping import StoppingConfig, StoppingRules
+from policysearch.search.stopping import StoppingConfig, StoppingRules, full_condition_exceeds
 
 WEIGHTINGS = ("exponential", "cem")
 
@@ -106,9 +106,8 @@ class WeightedMLSearch(StoppingRules):
         self._asked = None
         self._told(returns)
 
-    def _condition_exceeds(self, limit: float, std: np.ndarray) -> bool:
-        singular = np.linalg.svd(self.distribution.cholesky, compute_uv=False)  # cov = L L^T: (s_max / s_min)^2
-        return bool(singular[0] > np.sqrt(limit) * singular[-1])
+    def _condition_exceeds(self, limit: float, smallest: float, largest: float) -> bool:
+        return full_condition_exceeds(self, limit, smallest, largest, lambda: self.distribution.cholesky)  # cov = L L^T
 
     def _refit(self, mean: np.ndarray, cov: np.ndarray) -> FullGaussian:
         """The next search distribution from the update's finite ``mean (d,)`` and ``cov (d, d)``."""
