@@ -8,7 +8,9 @@ Run from the repository root::
 Every optimizer draws 50 samples per iteration (its batch-size option set to 50). The
 baseline in the same process is the batched ball-throw evaluation of 50 rollouts (d = 10)
 and, for every d, a plain ``numpy`` sampling of the batch (``mean + std * z``), the least
-any optimizer must do.
+any optimizer must do. A second table gives the cost of the stopping rules
+(``search.stopping``): each optimizer with its default batch at d = 30, as the function table
+runs it, with ``stop_rules=True`` against the same optimizer with the rules off.
 """
 
 from __future__ import annotations
@@ -39,12 +41,14 @@ BATCH_OPTION = {
 }
 
 
-def time_optimizer(name: str, dim: int, iterations: int) -> float:
-    """Seconds per ask + tell on the sphere, best of three runs of ``iterations``."""
+def time_optimizer(name: str, dim: int, iterations: int, options: dict | None = None) -> float:
+    """Seconds per ask + tell on the sphere, best of three runs of ``iterations``; ``options``
+    (None: a batch of 50) are the optimizer's."""
     rng = np.random.default_rng(0)
-    options = BATCH_OPTION.get(name, {})
-    if name == "finite-differences" and dim + 1 > BATCH:
-        options = {"n_samples": dim + 1}  # the regression needs d + 1 rows
+    if options is None:
+        options = BATCH_OPTION.get(name, {})
+        if name == "finite-differences" and dim + 1 > BATCH:
+            options = {"n_samples": dim + 1}  # the regression needs d + 1 rows
     opt = make_optimizer(name, options, dim, 1.0, 1.0)
     thetas = opt.ask(rng)
     returns = -np.sum(thetas**2, axis=1)
@@ -86,6 +90,17 @@ def main() -> None:
         print(f"| {name} | " + " | ".join(cells) + f" | {per_iter[10] / rollout:.2f}x |")
     print("\n(x sampling) = ask + tell time over the time to draw the batch with numpy alone.")
     print("finite-differences uses d + 1 samples where d + 1 > 50 (its regression needs them).")
+
+    print("\nStopping rules, d = 30, default batch, on the sphere from x = 1 (every rule is tested, none fires):\n")
+    print("| optimizer | rules off: us / iter | stop_rules=True: us / iter | ratio |")
+    print("|---|---|---|---|")
+    iterations = 100 if args.quick else 400
+    for name in OPTIMIZERS:
+        if name == "cmaes":
+            continue  # its rules are on by default (bench_cmaes.py times it against pycma's)
+        off = time_optimizer(name, 30, iterations, {})
+        on = time_optimizer(name, 30, iterations, {"stop_rules": True})
+        print(f"| {name} | {off * 1e6:,.0f} | {on * 1e6:,.0f} | {on / off:.2f}x |")
 
 
 if __name__ == "__main__":

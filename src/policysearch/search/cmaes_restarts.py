@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from policysearch._validation import check_int
-from policysearch.search.stopping import EPS, StoppingRules
+from policysearch.search.stopping import EPS, StoppingRules, extremes
 
 RESTART_STRATEGIES = ("ipop", "bipop")
 POPULATION_FACTOR = 2  # Auger & Hansen 2005 (and cma.fmin's incpopsize): lambda doubles per (large) restart
@@ -65,8 +65,7 @@ class StoppingAndRestarts(StoppingRules):
     def _after_generation(self, f: np.ndarray, best: int) -> None:
         """Record the generation's f-values ``(N,)`` (``best``: index of the best), test the
         stopping rules; a run they end is followed by a restart while restarts are left."""
-        self._record_generation(f, best)
-        reasons = self._stopping_rules(f)
+        reasons = self._stopping_rules(self._record_generation(f, best))
         if not reasons:
             return
         cfg = self.config
@@ -91,8 +90,9 @@ class StoppingAndRestarts(StoppingRules):
 
     def _noeffect_rules(self, out: dict, std: np.ndarray, smallest: float) -> None:
         m, n = self._mean, self.dim
+        low, high = extremes(m)
         # x + d == x needs |d| <= eps |x| (half an ulp): a cheap necessary test skips the exact one
-        reach = 2 * EPS * float(np.abs(m).max())
+        reach = 2 * EPS * max(-low, high)
         i = self.iteration % n  # one principal axis per generation, as pycma
         step = 0.1 * self.sigma * self.D[i]
         if step <= math.sqrt(n) * reach and np.all(m == m + step * self.B[:, i]):  # some |b_ji| >= 1/sqrt(n)

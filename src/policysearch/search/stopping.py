@@ -70,7 +70,16 @@ def check_stopping_fields(cfg) -> None:
     check_int("max_evaluations", cfg.max_evaluations, 1, allow_none=True)
 
 
+SMALL = 100  # arrays up to this length: Python's min/max on a list (numpy's reductions cost ~3 us a call)
 CONDITION_INTERVAL = 10  # generations between exact condition numbers of a full covariance
+
+
+def extremes(values: np.ndarray) -> tuple[float, float]:
+    """``(min, max)`` of a 1-D array, as floats."""
+    if values.shape[0] <= SMALL:
+        listed = values.tolist()
+        return min(listed), max(listed)
+    return float(np.minimum.reduce(values)), float(np.maximum.reduce(values))
 
 
 def full_condition_exceeds(opt, limit: float, smallest: float, largest: float, factor) -> bool:
@@ -138,31 +147,38 @@ class StoppingRules:
         if not self.stopping_enabled:
             self.evaluations += returns.shape[0]
             return
-        self._after_generation(-returns, int(np.argmax(returns)))
+        self._after_generation(-returns, None)
 
-    def _after_generation(self, f: np.ndarray, best: int) -> None:
-        """Record the generation's f-values ``(N,)`` (``best``: index of the best) and test the rules."""
-        self._record_generation(f, best)
-        reasons = self._stopping_rules(f)
+    def _after_generation(self, f: np.ndarray, best: int | None) -> None:
+        """Record the generation's f-values ``(N,)`` (``best``: index of the best, None: the first
+        smallest f) and test the rules."""
+        reasons = self._stopping_rules(self._record_generation(f, best))
         if reasons:
             self._stop = reasons
 
-    def _record_generation(self, f: np.ndarray, best: int) -> None:
-        n = f.shape[0]
+    def _record_generation(self, f: np.ndarray, best: int | None) -> list:
+        """Add the generation to the histories; returns its f-values as a list."""
+        values = f.tolist()
+        n = len(values)
         if n != self._history_population:
             self._set_history_constants(n)
         self.evaluations += n
-        top = float(f[best])
+        if best is None:
+            top = min(values)
+            best = values.index(top)  # the first best, as np.argmax of the returns
+        else:
+            top = values[best]
         if top < self._best_f:  # pycma's best.evals: the evaluation that found the best so far
             self._best_f, self._best_at = top, self.run_evaluations + best + 1
         self.run_evaluations += n
         self._recent_best.insert(0, top)
         del self._recent_best[self.history_length:]
         if self.iteration % 5 == 0:  # pycma samples the long histories every 5th generation
-            ordered = sorted(f.tolist())  # np.median's value, bit for bit, without its 15 us of wrappers
+            ordered = sorted(values)  # np.median's value, bit for bit, without its 15 us of wrappers
             self._best_sampled.insert(0, top)
             self._median_sampled.insert(0, ordered[n // 2] if n % 2 else (ordered[n // 2 - 1] + ordered[n // 2]) / 2)
             del self._best_sampled[20_000:], self._median_sampled[20_000:]
+        return values
 
     # ---- the rules ------------------------------------------------------------------------------
     def _iteration_limit(self) -> int | None:
@@ -181,14 +197,16 @@ class StoppingRules:
     def _noeffect_rules(self, out: dict, std: np.ndarray, smallest: float) -> None:
         """noeffectcoord (module docstring) into ``out``."""
         m = self.mean
+        low, high = extremes(m)
         # x + d == x needs |d| <= eps |x| (half an ulp): a cheap necessary test skips the exact one
-        if 0.2 * smallest <= 2 * EPS * float(np.maximum.reduce(np.abs(m))):
+        if 0.2 * smallest <= 2 * EPS * max(-low, high):
             coords = np.flatnonzero(m == m + 0.2 * std)
             if coords.size:
                 out["noeffectcoord"] = [int(c) for c in coords]
 
-    def _stopping_rules(self, f: np.ndarray) -> dict:
-        """``{rule: value}`` of the rules that hold after this generation (module docstring)."""
+    def _stopping_rules(self, f: list) -> dict:
+        """``{rule: value}`` of the rules that hold after this generation, whose f-values are ``f``
+        (module docstring)."""
         cfg, out = self.config, {}
         if cfg.max_evaluations is not None and self.evaluations >= cfg.max_evaluations:
             out["maxfevals"] = self.evaluations
@@ -199,8 +217,8 @@ class StoppingRules:
             return out
         recent = self._recent_best
         # one sample a generation (PoWER) has no spread of its own: the whole history must be flat
-        flat_now = bool(cfg.tolfun) and (f.shape[0] > 1 or len(recent) == self.history_length) and float(
-            np.maximum.reduce(f) - np.minimum.reduce(f)) < cfg.tolfun
+        flat_now = bool(cfg.tolfun) and (len(f) > 1 or len(recent) == self.history_length) and (
+            max(f) - min(f) < cfg.tolfun)
         long_enough = bool(cfg.tolfunhist) and len(recent) > 9
         # the history's range is at least its newest step: a pass over it only where it can decide
         if (flat_now or long_enough) and (len(recent) < 2 or abs(recent[0] - recent[1]) < max(cfg.tolfun, cfg.tolfunhist)):
@@ -210,11 +228,11 @@ class StoppingRules:
             if long_enough and history_range < cfg.tolfunhist:
                 out["tolfunhist"] = cfg.tolfunhist
         std = self.std
-        smallest, largest = float(np.minimum.reduce(std)), float(np.maximum.reduce(std))
+        smallest, largest = extremes(std)
         tolx = cfg.tolx * self.sigma0
         if cfg.tolx and largest < tolx and self._extra_tolx_spread() < tolx:
             out["tolx"] = largest
-        if self._stagnated(f.shape[0]):
+        if self._stagnated(len(f)):
             out["tolstagnation"] = self.stagnation_generations
         if cfg.tolconditioncov and self._condition_exceeds(cfg.tolconditioncov, smallest, largest):
             out["tolconditioncov"] = cfg.tolconditioncov
