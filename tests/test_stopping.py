@@ -199,3 +199,86 @@ def test_the_sampled_median_is_numpys():
         f = rng.standard_normal(n) * 10.0 ** rng.integers(-5, 5)
         opt._record_generation(f, int(np.argmin(f)))
         assert opt._median_sampled == [float(np.median(f))]
+
+
+# ---- IPOP restarts for xNES and SNES ------------------------------------------------------------
+def _rastrigin(thetas):
+    return -(10 * thetas.shape[1] + np.sum(thetas**2 - 10 * np.cos(2 * np.pi * thetas), axis=1))
+
+
+@pytest.mark.parametrize("name", ["xnes", "snes"])
+def test_ipop_restarts_double_the_population_until_max_restarts(name):
+    opt = make_optimizer(name, {"restarts": "ipop", "max_restarts": 2}, 2, 3.0, 2.0)  # restarts turn the rules on
+    lam0, rng, sizes = opt.population_size, np.random.default_rng(0), []
+    while not opt.stop():
+        thetas = opt.ask(rng)
+        sizes.append(thetas.shape[0])
+        opt.tell(thetas, _rastrigin(thetas))
+    assert [r["population_size"] for r in opt.runs] == [lam0, 2 * lam0] and opt.population_size == 4 * lam0
+    assert sorted(set(sizes)) == [lam0, 2 * lam0, 4 * lam0] and opt.evaluations == sum(sizes)
+    assert all(r["stop"] and r["regime"] == "ipop" for r in opt.runs) and opt.stop()  # the last run's rules
+    assert sum(r["evaluations"] for r in opt.runs) + opt.run_evaluations == opt.evaluations
+
+
+@pytest.mark.parametrize("name", ["xnes", "snes"])
+def test_ipop_solves_rastrigin_where_one_run_cannot(name):
+    """Rastrigin d = 5 from x0 = 3, sigma0 = 2 (the issue's start), f < 1e-8 within 100,000
+    evaluations, 3 seeds: one run ends in a local minimum by its rules; IPOP solves every seed
+    (measured on 10 seeds: 10/10 for both, median about 20,000-23,000 evaluations; none without)."""
+    def solved(options, seed):
+        opt, rng, used = make_optimizer(name, options, 5, 3.0, 2.0), np.random.default_rng(seed), 0
+        while used < 100_000 and not opt.stop():
+            thetas = opt.ask(rng)
+            returns = _rastrigin(thetas)
+            used += thetas.shape[0]
+            if -returns.max() < 1e-8:
+                return True
+            opt.tell(thetas, returns)
+        return False
+
+    assert [solved({"stop_rules": True}, s) for s in range(3)] == [False] * 3
+    assert [solved({"restarts": "ipop"}, s) for s in range(3)] == [True] * 3
+
+
+@pytest.mark.parametrize("name", ["xnes", "snes"])
+def test_a_restarted_search_resumes_bit_for_bit(name):
+    options = {"restarts": "ipop", "max_restarts": 3, "restart_box": [-4, 4]}
+    straight = make_optimizer(name, options, 2, 3.0, 2.0)
+    rng = np.random.default_rng(1)
+    for _ in range(600):
+        thetas = straight.ask(rng)
+        straight.tell(thetas, _rastrigin(thetas))
+    assert straight.runs, "the test needs a restart within its generations"
+    first = make_optimizer(name, options, 2, 3.0, 2.0)
+    rng = np.random.default_rng(1)
+    for g in range(600):
+        if g == 300:  # in the middle of a later run, through JSON
+            state = json.loads(json.dumps(first.state_dict(), default=lambda o: o.tolist() if hasattr(o, "tolist") else o))
+            first = OPTIMIZERS[name][0].from_state_dict(state)
+        thetas = first.ask(rng)
+        first.tell(thetas, _rastrigin(thetas))
+    assert first.runs == straight.runs and first.stop() == straight.stop()
+    np.testing.assert_array_equal(first.mean, straight.mean)
+    np.testing.assert_array_equal(first.std, straight.std)
+
+
+@pytest.mark.parametrize("name", ["xnes", "snes"])
+def test_restart_options_are_checked(name):
+    with pytest.raises(ValueError, match="restarts must be unset \\(no restarts\\) or 'ipop'"):
+        make_optimizer(name, {"restarts": "bipop"}, 2, 0.0, 1.0)  # BIPOP is CMA-ES's
+    with pytest.raises(ValueError, match="restart_box needs restarts"):
+        make_optimizer(name, {"restart_box": [0, 1]}, 2, 0.0, 1.0)
+    with pytest.raises(ValueError, match="max_restarts"):
+        make_optimizer(name, {"max_restarts": -1}, 2, 0.0, 1.0)
+
+
+def test_the_runner_takes_a_restarted_snes_population_as_it_comes(tmp_path):
+    setting = Setting(key="snes-ipop", task="rastrigin", task_options={"dim": 2}, optimizer="snes",
+                      optimizer_options={"restarts": "ipop"}, initial_mean=3.0, initial_std=2.0,
+                      iterations=100000, episodes=4000, repetitions=2, seed=0)
+    result = run(ExperimentConfig(name="ipop", on_divergence="stop", settings=(setting,)), tmp_path / "run",
+                 show_progress=False)
+    res = result.results["snes-ipop"]
+    per_iteration = np.diff(res.episodes[0][np.isfinite(res.episodes[0])])
+    assert {6, 12} <= set(per_iteration.astype(int))  # lambda0 = 4 + floor(3 ln 2) = 6, then doubled
+    assert res.stop_reasons == ["budget", "budget"]  # restarts left: the rollout budget ends them

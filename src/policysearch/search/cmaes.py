@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -43,7 +44,7 @@ from policysearch.search.base import (
     saved_state,
 )
 from policysearch.search.cmaes_restarts import StoppingAndRestarts, check_restart_config
-from policysearch.search.stopping import StoppingConfig, check_stopping_fields
+from policysearch.search.stopping import RestartConfig
 
 # Eigenvalues of C below this fraction of the largest are round-off (eigh is accurate to about
 # eps * |C|); they are raised to it so that C stays positive definite.
@@ -62,7 +63,7 @@ def _check_unit(name: str, value, low_open: bool = True) -> None:
 
 
 @dataclass(frozen=True)
-class CMAESConfig(StoppingConfig):
+class CMAESConfig(RestartConfig):
     """Hyperparameters; ``None`` means the tutorial's default for the dimension ``n`` (Table 1)."""
 
     population_size: int | None = None  # eq. 48: lambda = 4 + floor(3 ln n)
@@ -76,16 +77,14 @@ class CMAESConfig(StoppingConfig):
     eigen_interval: int | None = None  # tutorial: decompose C every max(1, floor(1/(10 n (c_1 + c_mu)))) generations
     nonfinite: str = "raise"  # or "penalty": NaN/inf returns replaced (see search.base)
     penalty: float | None = None  # for nonfinite="penalty"; None = worst finite return of the batch
-    # The stopping rules' fields (tolfun, tolx, ..., max_evaluations: over all restarts) come from
-    # StoppingConfig (search.stopping); here on by default, as in pycma.
+    # The stopping rules' fields (tolfun, tolx, ..., max_evaluations: over all restarts) and the
+    # restarts' (restarts, max_restarts: IPOP's restarts or BIPOP's large runs, restart_box) come
+    # from RestartConfig (search.stopping); the rules on by default, as in pycma.
     stop_rules: bool = True  # False: no rule but max_evaluations (the optimizer never stops by itself)
-    # Restarts inside ask/tell (module docstring): None, "ipop" or "bipop".
-    restarts: str | None = None
-    max_restarts: int = 9  # IPOP's restarts, BIPOP's large-population ones (cma.fmin's maxrestarts)
-    restart_box: tuple | None = None  # (low, high): each restart's mean uniform in [low, high]^n; None: initial mean
+    RESTART_STRATEGIES: ClassVar[tuple] = ("ipop", "bipop")
 
     def __post_init__(self) -> None:
-        check_stopping_fields(self)
+        super().__post_init__()  # the stopping-rule and restart fields (search.stopping)
         check_restart_config(self)
         check_int("population_size", self.population_size, 2, allow_none=True)
         check_int("mu", self.mu, 1, allow_none=True)
@@ -286,7 +285,7 @@ class CMAES(StoppingAndRestarts):
             eigen_iteration=self.eigen_iteration, asked=self._asked,
             population_size=self.population_size, x0=self.x0, C0=self.C0,
             population_size0=self.population_size0, **self._stopping_state(),
-            restart_pending=self._restart_pending, runs=[dict(r) for r in self.runs], bipop=dict(self._bipop),
+            bipop=dict(self._bipop),
         )
 
     @classmethod
@@ -308,7 +307,6 @@ class CMAES(StoppingAndRestarts):
             return opt
         opt.x0, opt.C0 = np.array(state["x0"], dtype=float), np.array(state["C0"], dtype=float)
         opt.population_size0 = int(state["population_size0"])
-        opt._restore_stopping(state)  # sigma0, evaluations, the histories, stop
-        opt._restart_pending = bool(state["restart_pending"])
-        opt.runs, opt._bipop = [dict(r) for r in state["runs"]], dict(state["bipop"])
+        opt._restore_stopping(state)  # sigma0, evaluations, the histories, stop, runs
+        opt._bipop = dict(state["bipop"])
         return opt

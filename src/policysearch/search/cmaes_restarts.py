@@ -26,7 +26,6 @@ import math
 
 import numpy as np
 
-from policysearch._validation import check_int
 from policysearch.search.stopping import EPS, StoppingRules, extremes
 
 RESTART_STRATEGIES = ("ipop", "bipop")
@@ -34,24 +33,9 @@ POPULATION_FACTOR = 2  # Auger & Hansen 2005 (and cma.fmin's incpopsize): lambda
 
 
 def check_restart_config(cfg) -> None:
-    """Validate ``CMAESConfig``'s restart fields (ValueError naming the expected form)."""
-    check_int("max_restarts", cfg.max_restarts, 0)
-    if cfg.restarts not in (None, *RESTART_STRATEGIES):
-        raise ValueError(f"restarts must be unset (no restarts), 'ipop' or 'bipop', got {cfg.restarts!r}")
+    """``CMAESConfig``'s own restart check, beside ``check_restart_fields`` (ValueError)."""
     if cfg.restarts is not None and cfg.mu is not None:
         raise ValueError("mu cannot be combined with restarts: each restart's population uses mu = lambda // 2")
-    box = cfg.restart_box
-    if box is not None:
-        expected = "restart_box must be unset or [low, high], two finite numbers with low < high"
-        if not isinstance(box, (list, tuple)) or len(box) != 2 or not all(
-                isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in box):
-            raise ValueError(f"{expected}, got {box!r}")
-        low, high = float(box[0]), float(box[1])
-        if not (math.isfinite(low) and math.isfinite(high) and low < high):
-            raise ValueError(f"{expected}, got {box!r}")
-        if cfg.restarts is None:
-            raise ValueError("restart_box needs restarts='ipop' or 'bipop' (it is where restarts start)")
-        object.__setattr__(cfg, "restart_box", (low, high))  # TOML and JSON give a list
 
 
 class StoppingAndRestarts(StoppingRules):
@@ -62,22 +46,17 @@ class StoppingAndRestarts(StoppingRules):
     def stopping_enabled(self) -> bool:
         return True  # the histories are kept and stop() reported even with stop_rules=False (restarts, maxiter)
 
-    def _after_generation(self, f: np.ndarray, best: int) -> None:
-        """Record the generation's f-values ``(N,)`` (``best``: index of the best), test the
-        stopping rules; a run they end is followed by a restart while restarts are left."""
-        reasons = self._stopping_rules(self._record_generation(f, best))
-        if not reasons:
-            return
+    def _restart_left(self, reasons: dict) -> bool:
         cfg = self.config
-        left = cfg.restarts is not None and "maxfevals" not in reasons and (
-            len(self.runs) < cfg.max_restarts if cfg.restarts == "ipop" else self._bipop["large_runs"] < cfg.max_restarts)
-        if not left:
-            self._stop = reasons
-            return
-        self.runs.append({"population_size": self.population_size, "iterations": self.iteration,
-                          "evaluations": self.run_evaluations, "regime": self._bipop["regime"] if cfg.restarts == "bipop"
-                          else "ipop", "stop": reasons})
-        self._restart_pending = True
+        if cfg.restarts == "bipop":  # max_restarts counts BIPOP's large runs
+            return "maxfevals" not in reasons and self._bipop["large_runs"] < cfg.max_restarts
+        return super()._restart_left(reasons)
+
+    def _run_record(self, reasons: dict) -> dict:
+        record = super()._run_record(reasons)
+        if self.config.restarts == "bipop":
+            record["regime"] = self._bipop["regime"]
+        return record
 
     def _iteration_limit(self) -> int | None:
         return self._bipop["max_iterations"]  # a BIPOP small run's share of the budget
@@ -124,14 +103,9 @@ class StoppingAndRestarts(StoppingRules):
                 lam = lam0 * POPULATION_FACTOR ** state["large_runs"]
             state["max_iterations"] = max_iterations
         self._set_population(lam, lam // 2)
-        if cfg.restart_box is None:
-            self._mean = self.x0.copy()
-        else:
-            self._mean = rng.uniform(cfg.restart_box[0], cfg.restart_box[1], self.dim)
+        self._mean = self._restart_mean(rng)
         self.sigma = self.sigma0 * sigma_factor
         self.C = self.C0.copy()
         self.p_sigma, self.p_c = np.zeros(self.dim), np.zeros(self.dim)
         self.B, self.D = np.eye(self.dim), np.sqrt(np.diag(self.C)).copy()
-        self.iteration = self.eigen_iteration = 0
-        self._restart_pending = False
-        self._new_run_history()
+        self.eigen_iteration = 0

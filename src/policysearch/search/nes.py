@@ -9,6 +9,10 @@ matrix is the identity and the plain gradient already is the natural one.
   ``det B = 1``.
 * SNES ([SGS11]; [WSG14] Alg. 6): one std per coordinate.
 
+Both have the stopping rules of ``search.stopping`` (``stop_rules=True``) and IPOP restarts
+(``restarts="ipop"``): a run a rule ends restarts from the initial mean and spread with twice
+the population, as IPOP-CMA-ES (Auger & Hansen 2005).
+
 Measured evaluation counts against the literature: ``docs/optimizers.md``.
 """
 
@@ -29,7 +33,7 @@ from policysearch.search.base import (
     saved_state,
 )
 from policysearch.search.shaping import rank_utilities
-from policysearch.search.stopping import StoppingConfig, StoppingRules, full_condition_exceeds
+from policysearch.search.stopping import RestartConfig, StoppingRules, full_condition_exceeds
 
 
 def default_population_size(dim: int) -> int:
@@ -57,7 +61,7 @@ def _expm_symmetric(matrix: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class XNESConfig(StoppingConfig):
+class XNESConfig(RestartConfig):
     """xNES hyperparameters; ``None`` means the dimension-dependent default of [WSG14] Table 1."""
 
     population_size: int | None = None  # Table 1: 4 + floor(3 ln d)
@@ -98,6 +102,8 @@ class XNES(StoppingRules):
         self.eta_B = float(cfg.eta_B or rate)
         self.iteration = 0
         self._init_stopping(std)
+        self.x0, self.population_size0 = self._mean.copy(), self.population_size  # where restarts start
+        self._initial_spread = (self.sigma, self.B.copy())
         self._asked: np.ndarray | None = None
         self._z: np.ndarray | None = None
 
@@ -121,7 +127,12 @@ class XNES(StoppingRules):
         return self.sigma * np.sqrt(np.sum(self.B**2, axis=1))
 
     def ask(self, rng: np.random.Generator) -> np.ndarray:
-        """``(population_size, d)`` samples ``x_k = mu + sigma B z_k`` ([WSG14] Alg. 5)."""
+        """``(population_size, d)`` samples ``x_k = mu + sigma B z_k`` ([WSG14] Alg. 5); a pending
+        restart first starts the next run."""
+        if self._restart_pending:
+            self._mean = self._restart_mean(rng)
+            self.population_size = self.population_size0 * 2 ** len(self.runs)  # IPOP
+            self.sigma, self.B = self._initial_spread[0], self._initial_spread[1].copy()
         self._z = rng.standard_normal((self.population_size, self.dim))
         self._asked = self._mean + self.sigma * self._z @ self.B.T
         return self._asked.copy()
@@ -158,7 +169,8 @@ class XNES(StoppingRules):
 
     def state_dict(self) -> dict:
         return saved_state(self, mean=self._mean, sigma=self.sigma, B=self.B, asked=self._asked, z=self._z,
-                           **self._stopping_state())
+                           population_size=self.population_size, x0=self.x0, initial_sigma=self._initial_spread[0],
+                           initial_B=self._initial_spread[1], **self._stopping_state())
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "XNES":
@@ -167,11 +179,17 @@ class XNES(StoppingRules):
         opt.B = np.array(state["B"], dtype=float).reshape(opt.dim, opt.dim)
         restore_progress(opt, state, "asked", "z")
         opt._restore_stopping(state)
+        if "x0" in state:  # absent from states saved before restarts
+            opt.population_size, opt.x0 = int(state["population_size"]), np.array(state["x0"], dtype=float)
+            opt._initial_spread = (float(state["initial_sigma"]),
+                                   np.array(state["initial_B"], dtype=float).reshape(opt.dim, opt.dim))
+        else:
+            opt._initial_spread = (opt.sigma, opt.B.copy())
         return opt
 
 
 @dataclass(frozen=True)
-class SNESConfig(StoppingConfig):
+class SNESConfig(RestartConfig):
     """SNES hyperparameters; ``None`` means the dimension-dependent default of [WSG14] Table 1."""
 
     population_size: int | None = None  # Table 1: 4 + floor(3 ln d)
@@ -204,6 +222,8 @@ class SNES(StoppingRules):
         self.eta_sigma = float(self.config.eta_sigma or (3.0 + np.log(d)) / (5.0 * np.sqrt(d)))
         self.iteration = 0
         self._init_stopping(self._std)
+        self.x0, self.population_size0 = self._mean.copy(), self.population_size  # where restarts start
+        self._initial_std = self._std.copy()
         self._asked: np.ndarray | None = None
         self._z: np.ndarray | None = None
 
@@ -220,7 +240,12 @@ class SNES(StoppingRules):
         return self._std.copy()
 
     def ask(self, rng: np.random.Generator) -> np.ndarray:
-        """``(population_size, d)`` samples ``x_k = mu + sigma * z_k`` ([WSG14] Alg. 6)."""
+        """``(population_size, d)`` samples ``x_k = mu + sigma * z_k`` ([WSG14] Alg. 6); a pending
+        restart first starts the next run."""
+        if self._restart_pending:
+            self._mean = self._restart_mean(rng)
+            self.population_size = self.population_size0 * 2 ** len(self.runs)  # IPOP
+            self._std = self._initial_std.copy()
         self._z = rng.standard_normal((self.population_size, self.dim))
         self._asked = self._mean + self._std * self._z
         return self._asked.copy()
@@ -243,11 +268,16 @@ class SNES(StoppingRules):
         self._told(returns)
 
     def state_dict(self) -> dict:
-        return saved_state(self, mean=self._mean, std=self._std, asked=self._asked, z=self._z, **self._stopping_state())
+        return saved_state(self, mean=self._mean, std=self._std, asked=self._asked, z=self._z,
+                           population_size=self.population_size, x0=self.x0, initial_std=self._initial_std,
+                           **self._stopping_state())
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "SNES":
         opt = cls(state["mean"], state["std"], SNESConfig(**state["config"]))
         restore_progress(opt, state, "asked", "z")
         opt._restore_stopping(state)
+        if "x0" in state:  # absent from states saved before restarts
+            opt.population_size, opt.x0 = int(state["population_size"]), np.array(state["x0"], dtype=float)
+            opt._initial_std = np.array(state["initial_std"], dtype=float)
         return opt

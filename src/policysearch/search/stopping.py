@@ -21,15 +21,23 @@ geometric mean of a vector):
 
 The rules are on by default for CMA-ES (as pycma) and off (``stop_rules=False``) for the others,
 whose literature runs a fixed budget: the reproductions' learning curves keep their length.
-``max_evaluations`` applies either way. A stopped optimizer still asks and tells; the runner ends
-the repetition (``experiments.jobs.mark_done``). CMA-ES adds restarts on top
-(``search.cmaes_restarts``).
+``max_evaluations`` applies either way, and ``restarts`` turn the rules on. A stopped optimizer still asks and tells; the runner ends
+the repetition (``experiments.jobs.mark_done``).
+
+Restarts (``RestartConfig``: CMA-ES, xNES and SNES, the evolution strategies with a population
+size to grow): with ``restarts="ipop"`` (Auger & Hansen 2005, "A restart CMA evolution strategy
+with increasing population size"), a run that a rule ends while restarts are left is recorded in
+``runs``, ``stop()`` stays ``{}``, and the next ``ask`` starts a fresh run: the initial mean (or a
+point uniform in ``restart_box``), the initial spread, and twice the last population size. The
+budget (``max_evaluations``, the runner's rollouts) and the generator are shared, so a restarted
+search is reproducible and resumes bit for bit. CMA-ES adds BIPOP (``search.cmaes_restarts``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -54,6 +62,43 @@ class StoppingConfig:
 
     def __post_init__(self) -> None:
         check_stopping_fields(self)
+
+
+@dataclass(frozen=True)
+class RestartConfig(StoppingConfig):
+    """The stopping-rule fields and the restart fields of an optimizer that restarts (module docstring)."""
+
+    RESTART_STRATEGIES: ClassVar[tuple] = ("ipop",)
+    restarts: str | None = None  # None: no restarts; "ipop"
+    max_restarts: int = 9  # restarts at most (cma.fmin's maxrestarts)
+    restart_box: tuple | None = None  # (low, high): each restart's mean uniform in [low, high]^n; None: initial mean
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_restart_fields(self)
+
+
+def check_restart_fields(cfg) -> None:
+    """Validate the ``RestartConfig`` fields (ValueError naming the expected form)."""
+    check_int("max_restarts", cfg.max_restarts, 0)
+    strategies = type(cfg).RESTART_STRATEGIES
+    if cfg.restarts not in (None, *strategies):
+        names = [repr(s) for s in strategies]
+        choices = f"{', '.join(names[:-1])} or {names[-1]}" if len(names) > 1 else f"or {names[0]}"
+        raise ValueError(f"restarts must be unset (no restarts){',' if len(names) > 1 else ''} {choices}, "
+                         f"got {cfg.restarts!r}")
+    box = cfg.restart_box
+    if box is not None:
+        expected = "restart_box must be unset or [low, high], two finite numbers with low < high"
+        if not isinstance(box, (list, tuple)) or len(box) != 2 or not all(
+                isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in box):
+            raise ValueError(f"{expected}, got {box!r}")
+        low, high = float(box[0]), float(box[1])
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ValueError(f"{expected}, got {box!r}")
+        if cfg.restarts is None:
+            raise ValueError("restart_box needs restarts (it is where restarts start)")
+        object.__setattr__(cfg, "restart_box", (low, high))  # TOML and JSON give a list
 
 
 def check_stopping_fields(cfg) -> None:
@@ -107,6 +152,8 @@ class StoppingRules:
         self.evaluations = 0
         self._stop: dict = {}
         self._history_population = 0  # lambda the history constants were set for
+        self.runs: list[dict] = []  # runs ended by a stopping rule and followed by a restart
+        self._restart_pending = False
         self._new_run_history()
 
     def _search_dim(self) -> int:
@@ -122,7 +169,12 @@ class StoppingRules:
     @property
     def stopping_enabled(self) -> bool:
         """Can ``stop()`` become non-empty (rules on, or an evaluation limit)?"""
-        return bool(self.config.stop_rules or self.config.max_evaluations is not None)
+        return bool(self._rules_on() or self.config.max_evaluations is not None)
+
+    def _rules_on(self) -> bool:
+        """``stop_rules``, or restarts (a rule ends each of their runs)."""
+        cfg = self.config
+        return bool(cfg.stop_rules or getattr(cfg, "restarts", None) is not None)
 
     def _set_history_constants(self, lam: int) -> None:
         """pycma's defaults that depend on lambda: the recent-best history length and tolstagnation."""
@@ -153,8 +205,33 @@ class StoppingRules:
         """Record the generation's f-values ``(N,)`` (``best``: index of the best, None: the first
         smallest f) and test the rules."""
         reasons = self._stopping_rules(self._record_generation(f, best))
-        if reasons:
+        if not reasons:
+            return
+        if not self._restart_left(reasons):
             self._stop = reasons
+            return
+        self.runs.append(self._run_record(reasons))
+        self._restart_pending = True
+
+    # ---- restarts -------------------------------------------------------------------------------
+    def _restart_left(self, reasons: dict) -> bool:
+        """May the run these rules ended be followed by a restart (IPOP: fewer than max_restarts so far)?"""
+        cfg = self.config
+        return getattr(cfg, "restarts", None) is not None and "maxfevals" not in reasons and (
+            len(self.runs) < cfg.max_restarts)
+
+    def _run_record(self, reasons: dict) -> dict:
+        return {"population_size": self.population_size, "iterations": self.iteration,
+                "evaluations": self.run_evaluations, "regime": "ipop", "stop": reasons}
+
+    def _restart_mean(self, rng: np.random.Generator) -> np.ndarray:
+        """Start the next run's bookkeeping (generations, histories); its mean: the initial mean
+        ``x0``, or uniform in ``restart_box`` (drawn from ``rng``)."""
+        box = self.config.restart_box
+        self.iteration = 0
+        self._restart_pending = False
+        self._new_run_history()
+        return self.x0.copy() if box is None else rng.uniform(box[0], box[1], self.x0.shape[0])
 
     def _record_generation(self, f: np.ndarray, best: int | None) -> list:
         """Add the generation to the histories; returns its f-values as a list."""
@@ -213,7 +290,7 @@ class StoppingRules:
         limit = self._iteration_limit()
         if limit is not None and self.iteration >= limit:
             out["maxiter"] = limit
-        if not cfg.stop_rules:
+        if not self._rules_on():
             return out
         recent = self._recent_best
         # one sample a generation (PoWER) has no spread of its own: the whole history must be flat
@@ -264,7 +341,7 @@ class StoppingRules:
         return dict(sigma0=self.sigma0, evaluations=self.evaluations, run_evaluations=self.run_evaluations,
                     recent_best=list(self._recent_best), best_sampled=np.array(self._best_sampled),
                     median_sampled=np.array(self._median_sampled), best_f=self._best_f, best_at=self._best_at,
-                    stop=dict(self._stop))
+                    stop=dict(self._stop), runs=[dict(r) for r in self.runs], restart_pending=self._restart_pending)
 
     def _restore_stopping(self, state: dict) -> None:
         """Read ``_stopping_state()`` back from ``state``; a state of older code (no histories) keeps
@@ -278,3 +355,5 @@ class StoppingRules:
         self._median_sampled = [float(v) for v in np.asarray(state["median_sampled"], dtype=float)]
         self._best_f, self._best_at = float(state["best_f"]), int(state["best_at"])
         self._stop = dict(state["stop"])
+        self.runs = [dict(r) for r in state.get("runs", [])]
+        self._restart_pending = bool(state.get("restart_pending", False))
