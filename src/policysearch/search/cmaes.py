@@ -80,7 +80,7 @@ class CMAESConfig(RestartConfig):
     # The stopping rules' fields (tolfun, tolx, ..., max_evaluations: over all restarts) and the
     # restarts' (restarts, max_restarts: IPOP's restarts or BIPOP's large runs, restart_box) come
     # from RestartConfig (search.stopping); the rules on by default, as in pycma.
-    stop_rules: bool = True  # False: no rule but max_evaluations (the optimizer never stops by itself)
+    stop_rules: bool = True  # False: no rule but max_evaluations (restarts still need and use them)
     RESTART_STRATEGIES: ClassVar[tuple] = ("ipop", "bipop")
 
     def __post_init__(self) -> None:

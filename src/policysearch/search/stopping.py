@@ -51,7 +51,7 @@ class StoppingConfig:
     """The stopping-rule fields every episodic optimizer's config inherits (module docstring); a
     tolerance of 0 turns its rule off."""
 
-    stop_rules: bool = False  # True: the rules below end the search (CMA-ES: True, as pycma)
+    stop_rules: bool = False  # True: the rules below end the search (CMA-ES: True, as pycma; restarts imply it)
     tolfun: float = 1e-11
     tolfunhist: float = 1e-12
     tolx: float = 1e-11  # relative to sigma0 ([Han16] B.3: TolX is a multiple of sigma0)
