@@ -95,12 +95,18 @@ def main() -> None:
     print("| optimizer | rules off: us / iter | stop_rules=True: us / iter | ratio |")
     print("|---|---|---|---|")
     iterations = 100 if args.quick else 400
+    costs = {}
     for name in OPTIMIZERS:
         if name == "cmaes":
             continue  # its rules are on by default (bench_cmaes.py times it against pycma's)
         off = time_optimizer(name, 30, iterations, {})
         on = time_optimizer(name, 30, iterations, {"stop_rules": True})
+        costs[name] = (on - off, on / off)
         print(f"| {name} | {off * 1e6:,.0f} | {on * 1e6:,.0f} | {on / off:.2f}x |")
+    extra = float(np.median([c for c, _ in costs.values()]))
+    ratios = [r for _, r in costs.values()]
+    print(f"\nresult: stopping rules on: {min(ratios):.2f}-{max(ratios):.2f}x the time per iteration with them off "
+          f"(median +{extra * 1e6:.0f} us) at d = 30, over {len(costs)} optimizers")
 
 
 if __name__ == "__main__":
