@@ -206,6 +206,9 @@ def mixed_config(**over):
         Setting(key="reinforce", task="cart-pole", optimizer="reinforce", exploration_std=1.0, iterations=2, repetitions=2,
                 optimizer_options={"n_episodes": 8}),
         Setting(key="budget", task="cart-pole", optimizer="xnes", initial_std=0.5, iterations=1000, repetitions=2, episodes=24),
+        # stopping rules and IPOP restarts (search.stopping): their histories travel with the jobs
+        Setting(key="snes-ipop", task="rastrigin", task_options={"dim": 2}, optimizer="snes", initial_mean=3.0,
+                initial_std=2.0, iterations=100000, repetitions=2, episodes=3000, optimizer_options={"restarts": "ipop"}),
     )
     return ExperimentConfig(name="mixed", settings=settings_, **over)
 
@@ -225,6 +228,8 @@ def test_processes_backend_gives_the_local_numbers_bit_for_bit(local_run, tmp_pa
     result = run(mixed_config(), tmp_path, show_progress=False, backend="processes", workers=2, parallel=parallel)
     assert run_files(result) == run_files(local_run)
     assert result.results["budget"].episodes[0, -1] == 24  # the rollout budget ended it as locally
+    sizes = np.diff(result.results["snes-ipop"].episodes[0])
+    assert {6, 12} <= set(sizes[np.isfinite(sizes)].astype(int))  # a restart doubled the population, as locally
 
 
 def test_a_local_run_computes_on_one_blas_thread_as_the_workers_do(tmp_path, monkeypatch):
