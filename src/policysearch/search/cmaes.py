@@ -144,8 +144,8 @@ class CMAES(StoppingAndRestarts):
         self.iteration = 0
         self._asked: np.ndarray | None = None
         # What every restart starts from, and the bookkeeping of the stopping rules and restarts.
-        self.x0, self.sigma0, self.C0 = m.copy(), self.sigma, self.C.copy()
-        self.population_size0 = lam
+        self.sigma0, self.C0 = self.sigma, self.C.copy()
+        self._init_restarts()  # x0, population_size0
         self.evaluations = 0  # over all runs
         self.runs: list[dict] = []  # runs ended by a stopping rule and followed by a restart
         self._stop: dict = {}

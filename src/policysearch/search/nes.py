@@ -102,7 +102,7 @@ class XNES(StoppingRules):
         self.eta_B = float(cfg.eta_B or rate)
         self.iteration = 0
         self._init_stopping(std)
-        self.x0, self.population_size0 = self._mean.copy(), self.population_size  # where restarts start
+        self._init_restarts()
         self._initial_spread = (self.sigma, self.B.copy())
         self._asked: np.ndarray | None = None
         self._z: np.ndarray | None = None
@@ -130,9 +130,7 @@ class XNES(StoppingRules):
         """``(population_size, d)`` samples ``x_k = mu + sigma B z_k`` ([WSG14] Alg. 5); a pending
         restart first starts the next run."""
         if self._restart_pending:
-            self._mean = self._restart_mean(rng)
-            self.population_size = self.population_size0 * 2 ** len(self.runs)  # IPOP
-            self.sigma, self.B = self._initial_spread[0], self._initial_spread[1].copy()
+            self._ipop_restart(rng)
         self._z = rng.standard_normal((self.population_size, self.dim))
         self._asked = self._mean + self.sigma * self._z @ self.B.T
         return self._asked.copy()
@@ -164,13 +162,16 @@ class XNES(StoppingRules):
         self._asked = self._z = None
         self._told(returns)
 
+    def _reset_spread(self) -> None:
+        self.sigma, self.B = self._initial_spread[0], self._initial_spread[1].copy()
+
     def _condition_exceeds(self, limit: float, smallest: float, largest: float) -> bool:
         return full_condition_exceeds(self, limit, smallest, largest, lambda: self.B)  # cov = sigma^2 B B^T
 
     def state_dict(self) -> dict:
         return saved_state(self, mean=self._mean, sigma=self.sigma, B=self.B, asked=self._asked, z=self._z,
-                           population_size=self.population_size, x0=self.x0, initial_sigma=self._initial_spread[0],
-                           initial_B=self._initial_spread[1], **self._stopping_state())
+                           initial_sigma=self._initial_spread[0], initial_B=self._initial_spread[1],
+                           **self._restart_state(), **self._stopping_state())
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "XNES":
@@ -179,8 +180,7 @@ class XNES(StoppingRules):
         opt.B = np.array(state["B"], dtype=float).reshape(opt.dim, opt.dim)
         restore_progress(opt, state, "asked", "z")
         opt._restore_stopping(state)
-        if "x0" in state:  # absent from states saved before restarts
-            opt.population_size, opt.x0 = int(state["population_size"]), np.array(state["x0"], dtype=float)
+        if opt._restore_restart(state):
             opt._initial_spread = (float(state["initial_sigma"]),
                                    np.array(state["initial_B"], dtype=float).reshape(opt.dim, opt.dim))
         else:
@@ -222,7 +222,7 @@ class SNES(StoppingRules):
         self.eta_sigma = float(self.config.eta_sigma or (3.0 + np.log(d)) / (5.0 * np.sqrt(d)))
         self.iteration = 0
         self._init_stopping(self._std)
-        self.x0, self.population_size0 = self._mean.copy(), self.population_size  # where restarts start
+        self._init_restarts()
         self._initial_std = self._std.copy()
         self._asked: np.ndarray | None = None
         self._z: np.ndarray | None = None
@@ -243,9 +243,7 @@ class SNES(StoppingRules):
         """``(population_size, d)`` samples ``x_k = mu + sigma * z_k`` ([WSG14] Alg. 6); a pending
         restart first starts the next run."""
         if self._restart_pending:
-            self._mean = self._restart_mean(rng)
-            self.population_size = self.population_size0 * 2 ** len(self.runs)  # IPOP
-            self._std = self._initial_std.copy()
+            self._ipop_restart(rng)
         self._z = rng.standard_normal((self.population_size, self.dim))
         self._asked = self._mean + self._std * self._z
         return self._asked.copy()
@@ -267,17 +265,18 @@ class SNES(StoppingRules):
         self._asked = self._z = None
         self._told(returns)
 
+    def _reset_spread(self) -> None:
+        self._std = self._initial_std.copy()
+
     def state_dict(self) -> dict:
         return saved_state(self, mean=self._mean, std=self._std, asked=self._asked, z=self._z,
-                           population_size=self.population_size, x0=self.x0, initial_std=self._initial_std,
-                           **self._stopping_state())
+                           initial_std=self._initial_std, **self._restart_state(), **self._stopping_state())
 
     @classmethod
     def from_state_dict(cls, state: dict) -> "SNES":
         opt = cls(state["mean"], state["std"], SNESConfig(**state["config"]))
         restore_progress(opt, state, "asked", "z")
         opt._restore_stopping(state)
-        if "x0" in state:  # absent from states saved before restarts
-            opt.population_size, opt.x0 = int(state["population_size"]), np.array(state["x0"], dtype=float)
+        if opt._restore_restart(state):
             opt._initial_std = np.array(state["initial_std"], dtype=float)
         return opt

@@ -224,6 +224,28 @@ class StoppingRules:
         return {"population_size": self.population_size, "iterations": self.iteration,
                 "evaluations": self.run_evaluations, "regime": "ipop", "stop": reasons}
 
+    def _init_restarts(self) -> None:
+        """Where IPOP's runs start (an optimizer with ``_mean``, ``population_size`` and
+        ``_reset_spread``): the initial mean ``x0`` and population size ``population_size0``."""
+        self.x0, self.population_size0 = self._mean.copy(), self.population_size
+
+    def _ipop_restart(self, rng: np.random.Generator) -> None:
+        """Start the next IPOP run: its mean (``_restart_mean``), twice the last population size
+        (Auger & Hansen 2005), the initial spread (``_reset_spread``)."""
+        self._mean = self._restart_mean(rng)
+        self.population_size = self.population_size0 * 2 ** len(self.runs)
+        self._reset_spread()
+
+    def _restart_state(self) -> dict:
+        return {"population_size": self.population_size, "x0": self.x0}
+
+    def _restore_restart(self, state: dict) -> bool:
+        """Read ``_restart_state()`` back; False for a state of older code (no restarts)."""
+        if "x0" not in state:
+            return False
+        self.population_size, self.x0 = int(state["population_size"]), np.array(state["x0"], dtype=float)
+        return True
+
     def _restart_mean(self, rng: np.random.Generator) -> np.ndarray:
         """Start the next run's bookkeeping (generations, histories); its mean: the initial mean
         ``x0``, or uniform in ``restart_box`` (drawn from ``rng``)."""
