@@ -143,16 +143,13 @@ class CMAES(StoppingAndRestarts):
         self.eigen_iteration = 0  # generation at which B, D were last computed from C
         self.iteration = 0
         self._asked: np.ndarray | None = None
-        # What every restart starts from, and the bookkeeping of the stopping rules and restarts.
+        # The bookkeeping of the stopping rules and restarts (evaluations over all runs, runs, stop,
+        # histories), and what every restart starts from; sigma0 is sigma exactly, not a geometric mean.
+        self._init_stopping(std_vector)
         self.sigma0, self.C0 = self.sigma, self.C.copy()
         self._init_restarts()  # x0, population_size0
-        self.evaluations = 0  # over all runs
-        self.runs: list[dict] = []  # runs ended by a stopping rule and followed by a restart
-        self._stop: dict = {}
-        self._restart_pending = False
         self._bipop = {"small_evaluations": 0, "large_evaluations": 0, "large_runs": 0, "regime": "small",
                        "max_iterations": None}  # the first run counts as small (cma.fmin)
-        self._new_run_history()
 
     def _set_population(self, lam: int, mu: int) -> None:
         """Table 1 (eq. 48-58) for ``lambda`` samples and ``mu`` parents; negative weights unless
