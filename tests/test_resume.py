@@ -155,7 +155,29 @@ def test_rows_past_the_checkpoint_and_stale_temp_files_do_not_break_a_resume(ref
     np.testing.assert_array_equal(loaded.results["pgpe"].final_means[2], ref.results["pgpe"].final_means[2])
 
 
-@pytest.mark.parametrize("damage", ["garbage", "truncated", "short-metrics", "wrong-setting"])
+def test_float_arrays_in_the_checkpoint_come_back_bit_for_bit(tmp_path):
+    """Middling float64 arrays are base64 in state.json; small ones, other dtypes and lists stay text."""
+    from policysearch.experiments.journal import BINARY_ARRAY, STATE_FILE, STATE_VERSION, _ArrayStore, read_state
+
+    special = np.array([np.nan, np.inf, -np.inf, -0.0, 5e-324, 1 / 3, -1e308])
+    matrix = np.concatenate([special, np.random.default_rng(0).normal(size=3 * 16 - special.size)]).reshape(3, 16)
+    small = np.arange(BINARY_ARRAY - 1, dtype=float) / 7
+    store = _ArrayStore(tmp_path / "checkpoints" / "arrays")
+    state = {"version": STATE_VERSION, "jobs": [], "matrix": matrix, "transposed": matrix.T, "small": small,
+             "single": np.arange(40, dtype=np.float32) / 7, "ints": np.arange(40)}
+    text = json.dumps(state, default=store)
+    assert text.count('"__float64__"') == 2  # the matrix and its (non-contiguous) transpose
+    (tmp_path / "checkpoints").mkdir(exist_ok=True)
+    (tmp_path / "checkpoints" / STATE_FILE).write_text(text)
+    back = read_state(tmp_path)
+    for key in ("matrix", "transposed"):
+        assert back[key].shape == state[key].shape and back[key].dtype == np.float64 and back[key].flags.writeable
+        assert back[key].tobytes() == np.ascontiguousarray(state[key]).tobytes()  # NaN, -0.0, subnormals too
+    assert back["small"] == small.tolist() and back["ints"] == list(range(40))
+    assert back["single"] == (np.arange(40, dtype=np.float32) / 7).tolist()
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "short-metrics", "wrong-setting", "bad-base64"])
 def test_a_damaged_checkpoint_is_named_and_nothing_is_touched(reference, tmp_path, capsys, damage):
     ref, _ = reference
     run_dir = interrupted_copy(ref, tmp_path)
@@ -166,6 +188,10 @@ def test_a_damaged_checkpoint_is_named_and_nothing_is_touched(reference, tmp_pat
         path.write_bytes(path.read_bytes()[:200])
     elif damage == "short-metrics":
         (run_dir / "metrics.csv").write_bytes((run_dir / "metrics.csv").read_bytes()[:100])
+    elif damage == "bad-base64":
+        text = path.read_text()
+        assert '"__float64__": "' in text  # CMA-ES's covariance, d = 10
+        path.write_text(text.replace('"__float64__": "', '"__float64__": "*', 1))
     else:
         path.write_text(path.read_text().replace('"setting": "pgpe"', '"setting": "renamed"'))
     def files():

@@ -12,10 +12,15 @@ written after it) or the new one; ``state.json`` is never half-written (``atomic
 Large arrays (a learner's reused transitions) go to ``checkpoints/arrays/<sha256>.npy``, named by
 their content and written before the ``state.json`` that refers to them: an array that stays the
 same from round to round is written once, and files no state refers to are removed after a commit.
+Float arrays of middling size (a covariance, the stopping rules' f histories) are stored in
+``state.json`` as base64 of their little-endian bytes, ``{"__float64__": ..., "shape": [...]}``:
+exact, and about 10x cheaper to write than their decimal text, which made a commit of the
+optimizers preset's ~800 jobs take about a second every round.
 """
 
 from __future__ import annotations
 
+import base64
 import csv
 import hashlib
 import io
@@ -37,6 +42,7 @@ STATE_FILE = "state.json"
 STATE_VERSION = 1
 ARRAY_DIR = "arrays"
 LARGE_ARRAY = 1024  # elements: from this size an array is stored as a .npy file beside state.json
+BINARY_ARRAY = 32  # elements: from this size a float array is stored as base64 in state.json
 
 
 def _jsonable(obj):
@@ -65,6 +71,9 @@ class _ArrayStore:
                 atomic_write(path, data)
             self.referenced.add(name)
             return {"__array__": name}
+        if isinstance(obj, np.ndarray) and obj.dtype == np.float64 and obj.size >= BINARY_ARRAY:
+            data = np.ascontiguousarray(obj, dtype="<f8").tobytes()
+            return {"__float64__": base64.b64encode(data).decode("ascii"), "shape": list(obj.shape)}
         return _jsonable(obj)
 
 
@@ -123,6 +132,9 @@ def read_state(run_dir: Path) -> dict | None:
     def resolve(obj: dict):
         if len(obj) == 1 and "__array__" in obj:
             return np.load(arrays / f"{obj['__array__']}.npy", allow_pickle=False)
+        if len(obj) == 2 and "__float64__" in obj:
+            data = base64.b64decode(obj["__float64__"].encode("ascii"), validate=True)
+            return np.frombuffer(data, dtype="<f8").astype(float).reshape(obj["shape"])
         return obj
 
     try:

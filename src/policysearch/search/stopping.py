@@ -361,7 +361,7 @@ class StoppingRules:
     def _stopping_state(self) -> dict:
         """What ``state_dict`` saves of the rules' histories (plain data)."""
         return dict(sigma0=self.sigma0, evaluations=self.evaluations, run_evaluations=self.run_evaluations,
-                    recent_best=list(self._recent_best), best_sampled=np.array(self._best_sampled),
+                    recent_best=np.array(self._recent_best), best_sampled=np.array(self._best_sampled),
                     median_sampled=np.array(self._median_sampled), best_f=self._best_f, best_at=self._best_at,
                     stop=dict(self._stop), runs=[dict(r) for r in self.runs], restart_pending=self._restart_pending)
 
@@ -372,7 +372,7 @@ class StoppingRules:
             return
         self.sigma0 = float(state["sigma0"])
         self.evaluations, self.run_evaluations = int(state["evaluations"]), int(state["run_evaluations"])
-        self._recent_best = [float(v) for v in state["recent_best"]]
+        self._recent_best = [float(v) for v in np.asarray(state["recent_best"], dtype=float)]
         self._best_sampled = [float(v) for v in np.asarray(state["best_sampled"], dtype=float)]
         self._median_sampled = [float(v) for v in np.asarray(state["median_sampled"], dtype=float)]
         self._best_f, self._best_at = float(state["best_f"]), int(state["best_at"])
