@@ -227,3 +227,16 @@ def test_stop_below_on_an_ordinary_setting_ends_its_curve_at_the_target(tmp_path
     assert load_config(result.run_dir / "config.toml") == result.config
     with pytest.raises(ValueError, match="stop_below must be a number"):
         Setting(key="bad", stop_below="low")
+
+
+def test_advance_leaves_out_the_rows_of_settings_from_recorded_on_and_nothing_else():
+    """``recorded``: the run journals only its config's rows; the table's jobs end with the same state."""
+    settings = table_settings(TABLE)
+    jobs = {rec: [new_job(settings, i, r) for i in (0, 5) for r in range(2)] for rec in (None, 3)}
+    rows = {rec: advance(jobs[rec], settings, 40, recorded=rec) for rec in jobs}
+    assert {row[0] for row in rows[None]} == {0, 5} and {row[0] for row in rows[3]} == {0}
+    assert rows[3] == [row for row in rows[None] if row[0] < 3]
+    for a, b in zip(jobs[None], jobs[3]):
+        assert (a.iteration, a.episodes, a.reached_at) == (b.iteration, b.episodes, b.reached_at)
+        assert a.optimizer.mean.tobytes() == b.optimizer.mean.tobytes()
+

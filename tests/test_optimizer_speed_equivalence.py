@@ -61,6 +61,25 @@ def test_batch_and_returns_checks():
         check_finite_state("X", mean=np.array([np.inf]), sigma=np.array(1.0))
 
 
+@pytest.mark.parametrize("values", [[1.0, 2.0], [1e200, -1e200], [np.inf], [-np.inf, 1.0], [np.nan], [1e300, np.nan], [],
+                                    [[1.0, 5e-324], [np.inf, 0.0]], 7.0, np.nan])
+def test_all_finite_and_the_tell_checks_agree_with_their_exact_tests(values):
+    """The dot-product shortcut (a finite sum of squares) never decides wrongly: squares that overflow
+    go to the exact test; the byte comparison of ``check_tell`` keeps ``==``'s answer for -0.0."""
+    arr = np.asarray(values, dtype=float)
+    assert all_finite(arr) == bool(np.all(np.isfinite(arr)))
+    if not np.all(np.isfinite(arr)):
+        with pytest.raises(NonFiniteError, match="diverged: std became"):
+            check_finite_state("X", mean=np.zeros(2), std=arr)
+    else:
+        check_finite_state("X", mean=np.zeros(2), std=arr)
+    asked = np.array([[0.0, 1.0], [2.0, 3.0]])
+    assert check_tell(asked, asked * -1.0 + 2 * asked, np.zeros(2))[0].tobytes() == asked.tobytes()
+    negative_zero = asked.copy()
+    negative_zero[0, 0] = -0.0  # other bytes, equal values: accepted as before
+    assert check_tell(asked, negative_zero, np.zeros(2))[0][0, 0] == 0.0
+
+
 def test_reps_dual_terms_are_the_old_ones_bit_for_bit():
     rng = np.random.default_rng(3)
     for scale in (1e-3, 1.0, 1e8):

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
 def all_finite(arr: np.ndarray) -> bool:
-    """Whether every entry of the float array ``arr`` (any shape) is finite: ``np.all(np.isfinite(arr))``
-    without ``np.all``'s Python wrapper (this runs several times per optimizer update)."""
-    return bool(np.isfinite(arr).all())
+    """Whether every entry of the real array ``arr`` (any shape) is finite, as ``np.all(np.isfinite(arr))``.
+
+    A finite ``sum(arr**2)`` (one ``vdot``, 1-2 us) proves it: an inf or NaN entry makes the sum inf or NaN.
+    Only where the sum is not finite (a non-finite entry, or finite ones whose squares overflow)
+    does the exact test run (``.all()`` costs 2-5 us, and this runs several times per optimizer update)."""
+    return math.isfinite(np.vdot(arr, arr)) or bool(np.isfinite(arr).all())
 
 
 def as_batch(name: str, value, trailing: tuple[int, ...], allow_single: bool = True) -> np.ndarray:

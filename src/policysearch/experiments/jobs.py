@@ -109,13 +109,15 @@ def mark_done(job: Job, setting: Setting) -> None:
 
 
 def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seeded, on_divergence: str = "error",
-            tasks: dict | None = None):
+            tasks: dict | None = None, recorded: int | None = None):
     """Advance unfinished ``jobs`` by up to ``n_iterations`` lock-step iterations, in place.
 
     ``evaluate(task, thetas, seeds)`` runs the episodic optimizers' samples, one call per task
     and iteration for all jobs together. ``tasks``: ``{setting index: task}`` (default: each
     setting's task from the registry, ``task_for``). Returns metric rows ``(setting index,
-    repetition, iteration, episodes, mean, max, mean std)`` in the order they were produced.
+    repetition, iteration, episodes, mean, max, mean std)`` in the order they were produced, of the
+    settings below index ``recorded`` (None: all; the run journals only its config's, not the
+    function table's, and leaving those out saves ~5 us per job-iteration).
     """
     rows = []
     tasks = tasks or {j.setting_index: task_for(settings[j.setting_index]) for j in jobs}
@@ -134,7 +136,8 @@ def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seed
                 if callable(getattr(task, "run_many", None)):
                     together.setdefault(id(task), [task, []])[1].append(job)
                 else:
-                    _finish_iteration(job, s, lambda: _step_iteration(job, s, task), rows, on_divergence)
+                    _finish_iteration(job, s, lambda: _step_iteration(job, s, task), _sink(rows, recorded, job),
+                                      on_divergence)
                 continue
             thetas = job.optimizer.ask(job.rng)
             if seedless[job.setting_index]:  # its rows ignore seeds: skip drawing them (40 us an iteration)
@@ -145,16 +148,21 @@ def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seed
                 seeds = seeds[job.optimizer.seed_groups(thetas.shape[0])]
             batches.setdefault(id(task), [task, []])[1].append((job, thetas, seeds))
         for task, group in together.values():
-            _step_iterations(group, settings, task, rows, on_divergence)
+            _step_iterations(group, settings, task, rows, on_divergence, recorded)
         for task, items in batches.values():
             returns = evaluate(task, np.concatenate([t for _, t, _ in items]), np.concatenate([z for _, _, z in items]))
             edges = np.cumsum([0] + [t.shape[0] for _, t, _ in items])
             _tell_all([(job, thetas, returns[a:b]) for (job, thetas, _), a, b in zip(items, edges[:-1], edges[1:])],
-                      settings, rows, on_divergence)
+                      settings, rows, on_divergence, recorded)
     return rows
 
 
-def _tell_all(told: list, settings, rows: list, on_divergence: str) -> None:
+def _sink(rows: list, recorded: int | None, job: Job) -> list | None:
+    """Where the job's metric row goes: ``rows``, or None for a setting ``advance`` records no rows of."""
+    return rows if recorded is None or job.setting_index < recorded else None
+
+
+def _tell_all(told: list, settings, rows: list, on_divergence: str, recorded: int | None = None) -> None:
     """Each job's evaluated samples ``(job, thetas, returns)`` told to its optimizer, as one
     ``tell`` after the other; a setting's repetitions whose optimizer class has ``tell_many``
     (the policy gradient) in one batched update, with the same numbers."""
@@ -182,12 +190,14 @@ def _tell_all(told: list, settings, rows: list, on_divergence: str) -> None:
                 job.optimizer.tell(thetas, learning)
             return reported
 
-        _finish_iteration(job, settings[job.setting_index], update, rows, on_divergence)
+        _finish_iteration(job, settings[job.setting_index], update, _sink(rows, recorded, job), on_divergence)
 
 
 def _keep_best(job: Job, thetas: np.ndarray, reported: np.ndarray) -> None:
     """Remember the iteration's best sample if it beats every earlier one (NaN never does)."""
-    k = int(np.where(np.isnan(reported), -np.inf, reported).argmax())
+    k = int(reported.argmax())  # the first maximum; the first NaN if there is one
+    if reported[k] != reported[k]:
+        k = int(np.where(np.isnan(reported), -np.inf, reported).argmax())
     if reported[k] > job.best_return:
         job.best_return, job.best_theta = float(reported[k]), thetas[k].copy()
 
@@ -213,7 +223,7 @@ def _tell_episodes(job: Job, setting: Setting, episodes) -> np.ndarray:
     return reported
 
 
-def _step_iterations(group: list[Job], settings, task, rows: list, on_divergence: str) -> None:
+def _step_iterations(group: list[Job], settings, task, rows: list, on_divergence: str, recorded: int | None = None) -> None:
     """One iteration of each step-based job in ``group``, their episodes run in one batch by
     ``task.run_many``: the numbers of one ``_step_iteration`` after the other (each job asks and
     draws from its own generator, in the same order)."""
@@ -223,19 +233,22 @@ def _step_iterations(group: list[Job], settings, task, rows: list, on_divergence
         try:
             asked.append((job, s, job.optimizer.ask(job.rng)))
         except NonFiniteError as exc:  # as _finish_iteration records it for a job alone
-            _finish_iteration(job, s, lambda exc=exc: _raise(exc), rows, on_divergence)
+            _finish_iteration(job, s, lambda exc=exc: _raise(exc), _sink(rows, recorded, job), on_divergence)
     if not asked:
         return
     episodes = task.run_many([(policy, policy.n_episodes, job.rng) for job, _, policy in asked])
     for (job, s, _), mine in zip(asked, episodes):
-        _finish_iteration(job, s, lambda job=job, s=s, mine=mine: _tell_episodes(job, s, mine), rows, on_divergence)
+        _finish_iteration(job, s, lambda job=job, s=s, mine=mine: _tell_episodes(job, s, mine), _sink(rows, recorded, job),
+                          on_divergence)
 
 
 def _raise(exc: BaseException):
     raise exc
 
 
-def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_divergence: str) -> None:
+def _finish_iteration(job: Job, setting: Setting, update, rows: list | None, on_divergence: str) -> None:
+    """Run the iteration's ``update`` (its tell; returns the reported returns ``(N,)``), count it,
+    append its metric row to ``rows`` (None: no row), and mark the job done where it ends."""
     it = job.iteration
     try:
         returns = update()
@@ -247,18 +260,19 @@ def _finish_iteration(job: Job, setting: Setting, update, rows: list, on_diverge
         return
     job.episodes += int(returns.shape[0])
     job.iteration += 1
-    with np.errstate(over="ignore", invalid="ignore"):
-        rows.append((job.setting_index, job.repetition, it, job.episodes, mean(returns),
-                     float(np.maximum.reduce(returns)), mean(np.asarray(job.optimizer.std, dtype=float))))
+    if rows is not None:
+        with np.errstate(over="ignore", invalid="ignore"):
+            rows.append((job.setting_index, job.repetition, it, job.episodes, mean(returns),
+                         float(np.maximum.reduce(returns)), mean(np.asarray(job.optimizer.std, dtype=float))))
     mark_done(job, setting)
 
 
 def run_segment(work):
     """What a worker runs for ``parallel="jobs"``: ``(jobs, rows, seconds, divergence error or None)``."""
-    jobs, settings, n_iterations, on_divergence = work
+    jobs, settings, n_iterations, on_divergence, recorded = work
     start = time.perf_counter()
     try:
-        rows, error = advance(jobs, settings, n_iterations, evaluate_seeded, on_divergence), None
+        rows, error = advance(jobs, settings, n_iterations, evaluate_seeded, on_divergence, recorded=recorded), None
     except NonFiniteError as exc:  # handed back as data: the main process raises it as a local run would
         rows, error = [], exc
     return jobs, rows, time.perf_counter() - start, error
@@ -286,13 +300,13 @@ def segment_iterations(seconds_per_iteration: float, segment_seconds: float) -> 
     return int(np.clip(segment_seconds / max(seconds_per_iteration, 1e-9), 1, 100_000))
 
 
-def jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds) -> list:
+def jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds, recorded: int | None = None) -> list:
     """One map over one group of jobs per worker, each advancing about ``segment_seconds``.
 
     Episodic jobs are dealt in contiguous blocks of (task, setting, repetition), so each
     worker evaluates its share of a task's jobs as one batch (a vectorised simulator costs
     about the same for 20 episodes as for 80); step-based jobs, each its own rollout, are
-    dealt round-robin.
+    dealt round-robin. Metric rows of the settings below index ``recorded`` (None: all), as ``advance``.
     """
     n_groups = min(len(active), backend.workers)
     episodic = sorted((j for j in active if not j.step_based),
@@ -305,10 +319,10 @@ def jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds) 
     for group in groups:
         costs = [j.seconds_per_iteration for j in group]
         n = 1 if any(c is None for c in costs) else segment_iterations(sum(costs), segment_seconds)
-        work.append((group, settings, n, on_divergence))
+        work.append((group, settings, n, on_divergence, recorded))
     rows = []
     by_key = {(j.setting_index, j.repetition): k for k, j in enumerate(jobs)}
-    for (group, _, n, _), (advanced, group_rows, seconds, error) in zip(work, backend.map(run_segment, work)):
+    for (group, _, n, _, _), (advanced, group_rows, seconds, error) in zip(work, backend.map(run_segment, work)):
         if error is not None:
             raise error
         per_job = seconds / max(n * len(group), 1)

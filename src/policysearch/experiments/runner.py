@@ -293,9 +293,9 @@ def _loop(work: _Work, jobs, journal: Journal) -> None:
             mode = work.parallel if work.parallel != "auto" else ("jobs" if len(active) >= backend.workers else "evaluations")
             in_workers, start = work.remote and mode == "jobs", time.perf_counter()
             if in_workers:
-                rows = jobs_round(jobs, active, settings, backend, config.on_divergence, seconds)
+                rows = jobs_round(jobs, active, settings, backend, config.on_divergence, seconds, journal.recorded)
             else:
-                rows = advance(active, settings, n, backend.evaluate, config.on_divergence)
+                rows = advance(active, settings, n, backend.evaluate, config.on_divergence, recorded=journal.recorded)
             advanced = time.perf_counter()
             journal.commit(jobs, rows)
             # a round lasts segment_seconds, or longer where its checkpoint would cost more than a tenth of it

@@ -91,7 +91,8 @@ def check_tell(asked: np.ndarray | None, thetas, returns) -> tuple[np.ndarray, n
     returns = np.asarray(returns, dtype=float)
     if thetas.shape != asked.shape:
         raise ValueError(f"thetas must be the {asked.shape} array that ask() returned, got shape {thetas.shape}")
-    if not (thetas == asked).all():  # np.array_equal's test, without its wrapper's conversions
+    # np.array_equal's test without its wrapper; equal bytes (the usual case: the asked array itself) decide it faster
+    if thetas.tobytes() != asked.tobytes() and not (thetas == asked).all():
         raise ValueError("thetas differ from the samples that ask() returned; tell the returns of the asked samples")
     if returns.shape != (asked.shape[0],):
         raise ValueError(f"returns must have shape ({asked.shape[0]},), one per asked sample, got {returns.shape}")
@@ -156,12 +157,7 @@ def each_outcome(outcomes: list, calls) -> list:
 
 def check_finite_state(name: str, **arrays: np.ndarray) -> None:
     """Raise ``NonFiniteError`` naming the optimizer and the arrays that left the finite range."""
-    for value in arrays.values():  # the usual case, after every update: all finite (a loop, not a generator: 1 us less)
-        if not np.isfinite(value).all():
-            break
-    else:
-        return
-    bad = [key for key, value in arrays.items() if not all_finite(np.asarray(value))]
+    bad = [key for key, value in arrays.items() if not all_finite(value)]
     if bad:
         raise NonFiniteError(f"{name} diverged: {', '.join(bad)} became NaN or infinite", "try a smaller learning rate")
 
