@@ -34,10 +34,9 @@ def stopped_run(tmp_path, monkeypatch, error: BaseException):
         return advance(*args, **kwargs)
 
     monkeypatch.setattr(runner_module, "advance", failing)
-    monkeypatch.setattr(runner_module, "segment_iterations", lambda *a: 1)  # one iteration per round
     before = set(tmp_path.iterdir())
-    with pytest.raises(BaseException):
-        run(tiny(type(error).__name__.lower()), tmp_path, show_progress=False)
+    with pytest.raises(BaseException):  # segment_seconds ~0: one iteration in the first round
+        run(tiny(type(error).__name__.lower()), tmp_path, show_progress=False, segment_seconds=1e-9)
     monkeypatch.undo()
     (run_dir,) = set(tmp_path.iterdir()) - before
     return run_dir

@@ -75,7 +75,6 @@ class Job:
     reached_at: int = -1  # iteration whose best sample met the setting's stop_below, -1 if none
     best_return: float = -np.inf  # the best (reported) return of any sample so far ...
     best_theta: np.ndarray | None = None  # ... and its parameters (episodic optimizers only)
-    seconds_per_iteration: float | None = None  # measured, to size job segments
 
     @property
     def step_based(self) -> bool:
@@ -109,7 +108,7 @@ def mark_done(job: Job, setting: Setting) -> None:
 
 
 def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seeded, on_divergence: str = "error",
-            tasks: dict | None = None, recorded: int | None = None):
+            tasks: dict | None = None, recorded: int | None = None, seconds: float | None = None):
     """Advance unfinished ``jobs`` by up to ``n_iterations`` lock-step iterations, in place.
 
     ``evaluate(task, thetas, seeds)`` runs the episodic optimizers' samples, one call per task
@@ -117,16 +116,17 @@ def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seed
     setting's task from the registry, ``task_for``). Returns metric rows ``(setting index,
     repetition, iteration, episodes, mean, max, mean std)`` in the order they were produced, of the
     settings below index ``recorded`` (None: all; the run journals only its config's, not the
-    function table's, and leaving those out saves ~5 us per job-iteration).
+    function table's, and leaving those out saves ~5 us per job-iteration). ``seconds``: end after
+    the lock-step iteration in which that much time has passed (None: run all ``n_iterations``).
     """
-    rows = []
+    rows, start = [], time.perf_counter()
     tasks = tasks or {j.setting_index: task_for(settings[j.setting_index]) for j in jobs}
     stepping = {i: family(settings[i].optimizer) == "step-based" for i in tasks}
     # a deterministic task without its own evaluate_seeded runs one evaluate call, seeds unused (tasks.base)
     seedless = {i: getattr(t, "deterministic", False) and not hasattr(t, "evaluate_seeded") for i, t in tasks.items()}
-    for _ in range(n_iterations):
+    for k in range(n_iterations):
         active = [j for j in jobs if not j.done]
-        if not active:
+        if not active or (seconds is not None and k and time.perf_counter() - start >= seconds):
             break
         batches: dict[int, list] = {}
         together: dict[int, list] = {}  # step-based jobs on a task that runs many policies in one batch
@@ -269,10 +269,12 @@ def _finish_iteration(job: Job, setting: Setting, update, rows: list | None, on_
 
 def run_segment(work):
     """What a worker runs for ``parallel="jobs"``: ``(jobs, rows, seconds, divergence error or None)``."""
-    jobs, settings, n_iterations, on_divergence, recorded = work
+    jobs, settings, seconds, on_divergence, recorded = work
     start = time.perf_counter()
     try:
-        rows, error = advance(jobs, settings, n_iterations, evaluate_seeded, on_divergence, recorded=recorded), None
+        rows = advance(jobs, settings, MAX_ROUND_ITERATIONS, evaluate_seeded, on_divergence, recorded=recorded,
+                       seconds=seconds)
+        error = None
     except NonFiniteError as exc:  # handed back as data: the main process raises it as a local run would
         rows, error = [], exc
     return jobs, rows, time.perf_counter() - start, error
@@ -295,18 +297,19 @@ def progress(jobs, settings) -> tuple[int, int]:
     return sum(e if j.diverged_at >= 0 else j.iteration for j, e in zip(jobs, expected)), sum(expected)
 
 
-def segment_iterations(seconds_per_iteration: float, segment_seconds: float) -> int:
-    """Iterations that take about ``segment_seconds`` at the measured cost: 1 to 100,000."""
-    return int(np.clip(segment_seconds / max(seconds_per_iteration, 1e-9), 1, 100_000))
+MAX_ROUND_ITERATIONS = 100_000  # lock-step iterations in one round at most (a round ends by its time)
 
 
-def jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds, recorded: int | None = None) -> list:
-    """One map over one group of jobs per worker, each advancing about ``segment_seconds``.
+def jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds, recorded: int | None = None):
+    """One map over one group of jobs per worker, each advancing for about ``segment_seconds``
+    (lock-step iterations until that time has passed: the groups end together whatever their
+    jobs cost, and no cost estimate can be stale). Returns ``(rows, seconds)``: the metric rows of
+    the settings below index ``recorded`` (None: all), as ``advance``, and the longest group's time.
 
     Episodic jobs are dealt in contiguous blocks of (task, setting, repetition), so each
     worker evaluates its share of a task's jobs as one batch (a vectorised simulator costs
     about the same for 20 episodes as for 80); step-based jobs, each its own rollout, are
-    dealt round-robin. Metric rows of the settings below index ``recorded`` (None: all), as ``advance``.
+    dealt round-robin.
     """
     n_groups = min(len(active), backend.workers)
     episodic = sorted((j for j in active if not j.step_based),
@@ -314,20 +317,14 @@ def jobs_round(jobs, active, settings, backend, on_divergence, segment_seconds, 
     step_based = [j for j in active if j.step_based]
     edges = np.linspace(0, len(episodic), n_groups + 1).round().astype(int)
     groups = [episodic[edges[g]:edges[g + 1]] + step_based[g::n_groups] for g in range(n_groups)]
-    groups = [g for g in groups if g]
-    work = []
-    for group in groups:
-        costs = [j.seconds_per_iteration for j in group]
-        n = 1 if any(c is None for c in costs) else segment_iterations(sum(costs), segment_seconds)
-        work.append((group, settings, n, on_divergence, recorded))
-    rows = []
+    work = [(group, settings, segment_seconds, on_divergence, recorded) for group in groups if group]
+    rows, longest = [], 0.0
     by_key = {(j.setting_index, j.repetition): k for k, j in enumerate(jobs)}
-    for (group, _, n, _, _), (advanced, group_rows, seconds, error) in zip(work, backend.map(run_segment, work)):
+    for advanced, group_rows, seconds, error in backend.map(run_segment, work):
         if error is not None:
             raise error
-        per_job = seconds / max(n * len(group), 1)
         for job in advanced:
-            job.seconds_per_iteration = per_job
             jobs[by_key[(job.setting_index, job.repetition)]] = job
         rows.extend(group_rows)
-    return rows
+        longest = max(longest, seconds)
+    return rows, longest

@@ -15,9 +15,10 @@ Run directory (design.md)::
 The parts: ``jobs.py`` (jobs, lock-step rounds, scheduling on remote backends), ``journal.py``
 (checkpoints: write, read, resume), ``results.py`` (results read back from disk), and this module,
 which joins them. The function table's cells are settings with a stop rule (``jobs.run_settings``),
-run as jobs by the same loop; their results, not their rows, are kept. A round is about
-``segment_seconds`` of work, or ten times its checkpoint's cost where that is more (at least one
-iteration of every unfinished job). With a remote backend, either whole groups of jobs advance
+run as jobs by the same loop; their results, not their rows, are kept. A round advances the jobs
+for ``segment_seconds``, or ten times what the round spends besides computing (its checkpoint,
+and in jobs mode the jobs' trips to the workers) where that is more; at least one iteration of
+every unfinished job. With a remote backend, either whole groups of jobs advance
 several iterations in a worker (``parallel="jobs"``, many jobs) or the main process advances all
 jobs and the backend splits their evaluation batches into chunks (``"evaluations"``, fewer jobs
 than workers); ``"auto"`` picks by that rule. The numbers do not depend on the backend, the
@@ -38,7 +39,7 @@ from policysearch.experiments.config import ExperimentConfig
 from policysearch.experiments.figure_files import close_pool, warm_pool
 from policysearch.experiments.figures import check_formats
 from policysearch.experiments.function_table import cell_row, function_table_markdown, table_cells, table_evaluations
-from policysearch.experiments.jobs import advance, jobs_round, progress, run_settings, segment_iterations, task_for
+from policysearch.experiments.jobs import MAX_ROUND_ITERATIONS, advance, jobs_round, progress, run_settings, task_for
 from policysearch.experiments.journal import STATE_FILE, Journal, fresh_start, read_state, restore_jobs, sort_metrics
 from policysearch.experiments.registry import optimizer_for, optimizer_options_used, task_options_used
 from policysearch.experiments.results import (
@@ -287,21 +288,25 @@ def _loop(work: _Work, jobs, journal: Journal) -> None:
     with _bar(total=progress(jobs, settings)[1], desc=config.name, disable=disable,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} iterations [{elapsed}<{remaining}]{postfix}") as bar:
         show(bar)
-        n, seconds = 1, work.segment_seconds  # iterations per round outside jobs mode, and a round's length
+        seconds = work.segment_seconds  # a round's length
         while any(not j.done for j in jobs):
             active = [j for j in jobs if not j.done]
             mode = work.parallel if work.parallel != "auto" else ("jobs" if len(active) >= backend.workers else "evaluations")
-            in_workers, start = work.remote and mode == "jobs", time.perf_counter()
-            if in_workers:
-                rows = jobs_round(jobs, active, settings, backend, config.on_divergence, seconds, journal.recorded)
+            start = time.perf_counter()
+            if work.remote and mode == "jobs":
+                rows, computing = jobs_round(jobs, active, settings, backend, config.on_divergence, seconds,
+                                             journal.recorded)
             else:
-                rows = advance(active, settings, n, backend.evaluate, config.on_divergence, recorded=journal.recorded)
+                rows = advance(active, settings, MAX_ROUND_ITERATIONS, backend.evaluate, config.on_divergence,
+                               recorded=journal.recorded, seconds=seconds)
+                computing = None
             advanced = time.perf_counter()
             journal.commit(jobs, rows)
-            # a round lasts segment_seconds, or longer where its checkpoint would cost more than a tenth of it
-            seconds = max(work.segment_seconds, 10 * (time.perf_counter() - advanced))
-            if not in_workers:
-                n = segment_iterations((advanced - start) / n, seconds)
+            # what the round spent besides computing (its checkpoint; in jobs mode also the jobs'
+            # trips to the workers and back) stays under a tenth of it: a round lasts segment_seconds,
+            # or ten times that cost where it is more
+            overhead = time.perf_counter() - (advanced if computing is None else start + computing)
+            seconds = max(work.segment_seconds, 10 * overhead)
             show(bar)
     journal.commit(jobs, [], finished=True)
 
