@@ -138,6 +138,37 @@ def test_tolstagnation_on_a_noisy_plateau():
     assert opt.stop()["tolstagnation"] == int(100 + 100 * 2**1.5 / 6)
 
 
+def _stagnated_each_generation(opt, lam: int) -> bool:
+    """pycma's tolstagnation test recomputed from the histories, every median every time."""
+    T, best, median = opt.stagnation_generations, opt._best_sampled, opt._median_sampled
+    span = max(T / 5 / 2, len(best) / 10)
+    if span > opt.iteration:
+        return False
+    span = int(span)
+    return bool(opt.iteration > 2 * (5 + 100 / lam) and (opt.run_evaluations - opt._best_at) / lam > T / 2
+                and len(best) > 100 and 2 * span < len(best)
+                and np.median(median[:span]) >= np.median(median[span:2 * span])
+                and np.median(best[:span]) >= np.median(best[span:2 * span]))
+
+
+@pytest.mark.parametrize("seed", [7, 8])
+def test_the_cached_median_test_of_tolstagnation_decides_as_recomputed_every_generation(seed):
+    """The medians change only when a history sample is taken (every 5th generation): the cached
+    answer equals the recomputed one in every generation, up to and including the one that stops."""
+    from policysearch.search import SNES
+
+    opt, rng, noise = SNES(np.zeros(2), 1.0, stop_rules=True, population_size=6), np.random.default_rng(0), \
+        np.random.default_rng(seed)
+    decided = []
+    while not opt.stop() and opt.iteration < 3000:
+        thetas = opt.ask(rng)
+        opt.tell(thetas, noise.standard_normal(6))
+        decided.append((opt._stagnated(6), _stagnated_each_generation(opt, 6)))
+    assert list(opt.stop()) == ["tolstagnation"] and decided[-1] == (True, True)
+    assert all(cached == recomputed for cached, recomputed in decided)
+    assert sum(recomputed for _, recomputed in decided) == 1  # it stops the first time the test holds
+
+
 @pytest.mark.parametrize("name", OTHERS)
 def test_the_rules_resume_bit_for_bit_through_json(name):
     options = {"stop_rules": True, "tolx": 1e-3}

@@ -249,7 +249,7 @@ class CMAES(StoppingAndRestarts):
             delta_h = (1 - h_sigma) * c_c * (2 - c_c)  # delta(h_sigma) <= 1
             w_circ = w[:k].copy()
             if self.config.active:  # eq. 46: negative weights rescaled by n / |C^{-1/2} y|^2
-                mahalanobis2 = np.sum(((y[self.mu :] @ self.B) / self.D) ** 2, axis=1)
+                mahalanobis2 = np.add.reduce(((y[self.mu :] @ self.B) / self.D) ** 2, axis=1)  # np.sum, unwrapped
                 w_circ[self.mu :] *= n / np.maximum(mahalanobis2, np.finfo(float).tiny)
             rank_mu = (y.T * w_circ) @ y  # sum_i w°_i y_i y_i^T
             decay = 1 + c_1 * delta_h - c_1 - c_mu * w.sum()  # sum_j w_j = 1 without negative weights

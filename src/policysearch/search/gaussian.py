@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from policysearch._validation import as_batch, as_float_array, check_mean, check_mean_std
+from policysearch._validation import all_finite, as_batch, as_float_array, check_mean, check_mean_std
 
 
 def solve_triangular(*args, **kwargs):
@@ -85,7 +85,7 @@ def _cholesky(cov: np.ndarray) -> np.ndarray:
     per retry, up to ``1e-2`` times.
     """
     cov = 0.5 * (cov + cov.T)
-    if not np.all(np.isfinite(cov)):
+    if not all_finite(cov):
         raise ValueError("covariance contains non-finite values")
     scale = max(float(np.trace(cov)) / cov.shape[0], np.finfo(float).tiny)
     jitter = 0.0
@@ -160,7 +160,7 @@ class FullGaussian:
     @property
     def std(self) -> np.ndarray:
         """Marginal standard deviations ``sqrt(diag Sigma)``, ``(d,)``."""
-        return np.sqrt(np.sum(self.cholesky**2, axis=1))
+        return np.sqrt(np.add.reduce(self.cholesky**2, axis=1))  # np.sum without its wrapper
 
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """``n`` draws ``mu + A z``, ``(n, d)``."""

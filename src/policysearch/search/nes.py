@@ -124,7 +124,7 @@ class XNES(StoppingRules):
     @property
     def std(self) -> np.ndarray:
         """Marginal standard deviations ``sqrt(diag cov)``, ``(d,)``."""
-        return self.sigma * np.sqrt(np.sum(self.B**2, axis=1))
+        return self.sigma * np.sqrt(np.add.reduce(self.B**2, axis=1))  # np.sum without its wrapper
 
     def ask(self, rng: np.random.Generator) -> np.ndarray:
         """``(population_size, d)`` samples ``x_k = mu + sigma B z_k`` ([WSG14] Alg. 5); a pending

@@ -183,6 +183,7 @@ class StoppingRules:
         self.history_length = int(10 + 30 * n / lam)
         self.stagnation_generations = (cfg.tolstagnation if cfg.tolstagnation is not None
                                        else int(100 + 100 * n**1.5 / lam))
+        self._medians_stagnant = None  # its span depends on tolstagnation
 
     def _new_run_history(self) -> None:
         """The f-value histories the stopping rules read, empty at the start of each run."""
@@ -192,6 +193,7 @@ class StoppingRules:
         self._median_sampled: list[float] = []  # and its median f (histmedian)
         self._best_f = math.inf  # best f of this run, and the run's evaluations when it was found
         self._best_at = 0
+        self._medians_stagnant: bool | None = None  # the median test of _stagnated on the sampled histories
 
     def _told(self, returns: np.ndarray) -> None:
         """The end of ``tell``, with the (finite) returns ``(N,)`` it used: ``_after_generation``.
@@ -277,6 +279,7 @@ class StoppingRules:
             self._best_sampled.insert(0, top)
             self._median_sampled.insert(0, ordered[n // 2] if n % 2 else (ordered[n // 2 - 1] + ordered[n // 2]) / 2)
             del self._best_sampled[20_000:], self._median_sampled[20_000:]
+            self._medians_stagnant = None  # the histories changed
         return values
 
     # ---- the rules ------------------------------------------------------------------------------
@@ -352,10 +355,13 @@ class StoppingRules:
         if span > self.iteration:
             return False
         span = int(span)
-        return bool(self.iteration > self._search_dim() * (5 + 100 / lam) and (self.run_evaluations - self._best_at) / lam > T / 2
-                    and len(best) > 100 and 2 * span < len(best)
-                    and np.median(median[:span]) >= np.median(median[span:2 * span])
-                    and np.median(best[:span]) >= np.median(best[span:2 * span]))
+        if not (self.iteration > self._search_dim() * (5 + 100 / lam) and (self.run_evaluations - self._best_at) / lam > T / 2
+                and len(best) > 100 and 2 * span < len(best)):
+            return False
+        if self._medians_stagnant is None:  # the histories (and so span) change every 5th generation only
+            self._medians_stagnant = bool(np.median(median[:span]) >= np.median(median[span:2 * span])
+                                          and np.median(best[:span]) >= np.median(best[span:2 * span]))
+        return self._medians_stagnant
 
     # ---- state ----------------------------------------------------------------------------------
     def _stopping_state(self) -> dict:
@@ -375,6 +381,7 @@ class StoppingRules:
         self._recent_best = [float(v) for v in np.asarray(state["recent_best"], dtype=float)]
         self._best_sampled = [float(v) for v in np.asarray(state["best_sampled"], dtype=float)]
         self._median_sampled = [float(v) for v in np.asarray(state["median_sampled"], dtype=float)]
+        self._medians_stagnant = None
         self._best_f, self._best_at = float(state["best_f"]), int(state["best_at"])
         self._stop = dict(state["stop"])
         self.runs = [dict(r) for r in state.get("runs", [])]

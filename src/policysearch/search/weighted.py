@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from policysearch._fastmath import mean
 from policysearch._validation import check_choice, check_int, check_positive
 from policysearch.search.base import (
     check_finite_state,
@@ -118,7 +119,7 @@ class WeightedMLSearch(StoppingRules):
 
     def _regularization(self) -> float:
         """``lambda * tr(Sigma)/d``: the regulariser of the weighted ML fit, relative to the current spread."""
-        return self.config.regularization * float(np.mean(self.distribution.std**2))
+        return self.config.regularization * mean(self.distribution.std**2)
 
     def state_dict(self) -> dict:
         return saved_state(self, mean=self.distribution.mean, cholesky=self.distribution.cholesky, asked=self._asked,
@@ -283,7 +284,7 @@ class PIBB(WeightedMLSearch):
             weights = np.zeros(n)
             weights[elite] = 1.0
         else:
-            top = float(np.max(np.abs(returns)))
+            top = float(np.maximum.reduce(np.abs(returns)))  # np.max without its wrapper
             scaled = returns / top if top > 0 else returns  # max - min cannot overflow
             span = float(scaled.max() - scaled.min())
             if span == 0.0:
