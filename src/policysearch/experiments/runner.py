@@ -18,7 +18,7 @@ which joins them. The function table's cells are settings with a stop rule (``jo
 run as jobs by the same loop; their results, not their rows, are kept. A round advances the jobs
 for ``segment_seconds``, or ten times what the round spends besides computing (its checkpoint,
 and in jobs mode the jobs' trips to the workers) where that is more; at least one iteration of
-every unfinished job. With a remote backend, either whole groups of jobs advance
+every unfinished job, and exactly one in the first round (on disk before a later one can fail). With a remote backend, either whole groups of jobs advance
 several iterations in a worker (``parallel="jobs"``, many jobs) or the main process advances all
 jobs and the backend splits their evaluation batches into chunks (``"evaluations"``, fewer jobs
 than workers); ``"auto"`` picks by that rule. The numbers do not depend on the backend, the
@@ -288,7 +288,7 @@ def _loop(work: _Work, jobs, journal: Journal) -> None:
     with _bar(total=progress(jobs, settings)[1], desc=config.name, disable=disable,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} iterations [{elapsed}<{remaining}]{postfix}") as bar:
         show(bar)
-        seconds = work.segment_seconds  # a round's length
+        seconds = 0.0  # a round's length; the first round makes one iteration, saved before a later one can fail
         while any(not j.done for j in jobs):
             active = [j for j in jobs if not j.done]
             mode = work.parallel if work.parallel != "auto" else ("jobs" if len(active) >= backend.workers else "evaluations")
