@@ -134,7 +134,9 @@ class PolicyGradient(StoppingRules):
 
     def _accept(self, mean: np.ndarray, std: np.ndarray, grad: np.ndarray, returns: np.ndarray) -> None:
         check_finite_state("PolicyGradient", mean=mean, std=std)
-        self.distribution = DiagonalGaussian._trusted(mean, np.broadcast_to(std, mean.shape).copy())
+        # a fixed std may be a scalar; np.broadcast_to costs ~5 us where the shapes already match
+        std = std.copy() if std.shape == mean.shape else np.broadcast_to(std, mean.shape).copy()
+        self.distribution = DiagonalGaussian._trusted(mean, std)
         self.last_gradient = grad
         self.iteration += 1
         self._asked = None
