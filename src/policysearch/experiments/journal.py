@@ -14,8 +14,8 @@ their content and written before the ``state.json`` that refers to them: an arra
 same from round to round is written once, and files no state refers to are removed after a commit.
 Float arrays of middling size (a covariance, the stopping rules' f histories) are stored in
 ``state.json`` as base64 of their little-endian bytes, ``{"__float64__": ..., "shape": [...]}``:
-exact, and about 10x cheaper to write than their decimal text, which made a commit of the
-optimizers preset's ~800 jobs take about a second every round.
+exact, and 5-7x cheaper to write than their decimal text (a PGPE job at d = 30: 1.6 ms to 0.33 ms
+a commit; the optimizers preset journals ~1,000 such jobs every round).
 """
 
 from __future__ import annotations

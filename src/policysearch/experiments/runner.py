@@ -18,10 +18,11 @@ which joins them. The function table's cells are settings with a stop rule (``jo
 run as jobs by the same loop; their results, not their rows, are kept. A round advances the jobs
 for ``segment_seconds``, or ten times what the round spends besides computing (its checkpoint,
 and in jobs mode the jobs' trips to the workers) where that is more; at least one iteration of
-every unfinished job, and exactly one in the first round (on disk before a later one can fail). With a remote backend, either whole groups of jobs advance
-several iterations in a worker (``parallel="jobs"``, many jobs) or the main process advances all
-jobs and the backend splits their evaluation batches into chunks (``"evaluations"``, fewer jobs
-than workers); ``"auto"`` picks by that rule. The numbers do not depend on the backend, the
+every unfinished job, and exactly one in the first round (on disk before a later one can fail).
+With a remote backend, either whole groups of jobs advance several iterations in a worker
+(``parallel="jobs"``, many jobs) or the main process advances all jobs and the backend splits
+their evaluation batches into chunks (``"evaluations"``, fewer jobs than workers); ``"auto"``
+picks by that rule. The numbers do not depend on the backend, the
 number of workers, or on being killed and resumed.
 """
 
