@@ -161,7 +161,8 @@ def test_divergence_is_reported_not_silent():
     {"baseline": "mean", "learn_std": True, "std_parameterization": "log", "std_min": 0.05, "max_std_change": 0.1},
     {"baseline": "mean", "natural": True, "learn_std": True, "std_parameterization": "log", "learning_rate": 0.04},
     {"baseline": "mean", "natural": True, "learn_std": True, "learning_rate": 0.04},
-    {"baseline": "optimal"},  # not batched: one tell each
+    {"baseline": "optimal"},
+    {"baseline": "optimal", "learn_std": True, "natural": True, "learning_rate": 0.04},
     {"baseline": "mean", "normalize": "gradient-norm"},  # not batched either
 ])
 def test_tell_many_equals_one_tell_after_the_other_bit_for_bit(options):

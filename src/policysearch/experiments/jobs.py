@@ -124,37 +124,76 @@ def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seed
     stepping = {i: family(settings[i].optimizer) == "step-based" for i in tasks}
     # a deterministic task without its own evaluate_seeded runs one evaluate call, seeds unused (tasks.base)
     seedless = {i: getattr(t, "deterministic", False) and not hasattr(t, "evaluate_seeded") for i, t in tasks.items()}
-    for k in range(n_iterations):
-        active = [j for j in jobs if not j.done]
-        if not active or (seconds is not None and k and time.perf_counter() - start >= seconds):
-            break
-        batches: dict[int, list] = {}
-        together: dict[int, list] = {}  # step-based jobs on a task that runs many policies in one batch
-        for job in active:
-            s, task = settings[job.setting_index], tasks[job.setting_index]
-            if stepping[job.setting_index]:  # explores inside the episodes it runs
-                if callable(getattr(task, "run_many", None)):
-                    together.setdefault(id(task), [task, []])[1].append(job)
+    stacked = _stacks(jobs, stepping)
+    try:
+        for k in range(n_iterations):
+            active = [j for j in jobs if not j.done]
+            if not active or (seconds is not None and k and time.perf_counter() - start >= seconds):
+                break
+            batches: dict[int, list] = {}
+            together: dict[int, list] = {}  # step-based jobs on a task that runs many policies in one batch
+            asked = _ask_stacks(active, stacked)
+            for job in active:
+                s, task = settings[job.setting_index], tasks[job.setting_index]
+                if stepping[job.setting_index]:  # explores inside the episodes it runs
+                    if callable(getattr(task, "run_many", None)):
+                        together.setdefault(id(task), [task, []])[1].append(job)
+                    else:
+                        _finish_iteration(job, s, lambda: _step_iteration(job, s, task), _sink(rows, recorded, job),
+                                          on_divergence)
+                    continue
+                thetas = asked.pop(id(job), None)
+                if thetas is None:
+                    thetas = job.optimizer.ask(job.rng)
+                if seedless[job.setting_index]:  # its rows ignore seeds: skip drawing them (40 us an iteration)
+                    seeds = np.zeros(thetas.shape[0], dtype=np.uint64)
                 else:
-                    _finish_iteration(job, s, lambda: _step_iteration(job, s, task), _sink(rows, recorded, job),
-                                      on_divergence)
-                continue
-            thetas = job.optimizer.ask(job.rng)
-            if seedless[job.setting_index]:  # its rows ignore seeds: skip drawing them (40 us an iteration)
-                seeds = np.zeros(thetas.shape[0], dtype=np.uint64)
-            else:
-                seeds = sample_seeds(s.seed, job.repetition, job.iteration, thetas.shape[0])
-            if s.paired_seeds:  # one seed per pair: sample i takes the seed of the pair it belongs to
-                seeds = seeds[job.optimizer.seed_groups(thetas.shape[0])]
-            batches.setdefault(id(task), [task, []])[1].append((job, thetas, seeds))
-        for task, group in together.values():
-            _step_iterations(group, settings, task, rows, on_divergence, recorded)
-        for task, items in batches.values():
-            returns = evaluate(task, np.concatenate([t for _, t, _ in items]), np.concatenate([z for _, _, z in items]))
-            edges = np.cumsum([0] + [t.shape[0] for _, t, _ in items])
-            _tell_all([(job, thetas, returns[a:b]) for (job, thetas, _), a, b in zip(items, edges[:-1], edges[1:])],
-                      settings, rows, on_divergence, recorded)
+                    seeds = sample_seeds(s.seed, job.repetition, job.iteration, thetas.shape[0])
+                if s.paired_seeds:  # one seed per pair: sample i takes the seed of the pair it belongs to
+                    seeds = seeds[job.optimizer.seed_groups(thetas.shape[0])]
+                batches.setdefault(id(task), [task, []])[1].append((job, thetas, seeds))
+            for task, group in together.values():
+                _step_iterations(group, settings, task, rows, on_divergence, recorded)
+            for task, items in batches.values():
+                thetas, seeds = np.concatenate([t for _, t, _ in items]), np.concatenate([z for _, _, z in items])
+                returns = evaluate(task, thetas, seeds)
+                edges = np.cumsum([0] + [t.shape[0] for _, t, _ in items])
+                _tell_all([(job, thetas, returns[a:b]) for (job, thetas, _), a, b in zip(items, edges[:-1], edges[1:])],
+                          settings, rows, on_divergence, recorded, stacked)
+    finally:  # the optimizers get their state back however the loop ends
+        for stack in {id(stack): stack for stack, _ in stacked.values()}.values():
+            stack.release()
     return rows
+
+
+def _stacks(jobs: list[Job], stepping: dict) -> dict:
+    """``{id(job): (stack, row)}`` for the unfinished episodic jobs of each setting whose optimizer
+    class stacks its repetitions (``stacked(optimizers)``: ``PolicyGradient``'s); ``advance`` then
+    asks and tells them as one batch, with the numbers of one job after the other."""
+    groups: dict[int, list[Job]] = {}
+    for job in jobs:
+        if not job.done and not stepping[job.setting_index] and callable(getattr(type(job.optimizer), "stacked", None)):
+            groups.setdefault(job.setting_index, []).append(job)
+    out = {}
+    for members in groups.values():
+        stack = type(members[0].optimizer).stacked([job.optimizer for job in members])
+        if stack is not None:
+            out.update({id(job): (stack, row) for row, job in enumerate(members)})
+    return out
+
+
+def _ask_stacks(active: list[Job], stacked: dict) -> dict:
+    """``{id(job): thetas (N, d)}``: the iteration's samples of the active jobs still in a stack."""
+    by_stack: dict[int, tuple] = {}
+    for job in active:
+        entry = stacked.get(id(job))
+        if entry is not None and entry[1] in entry[0].live:
+            by_stack.setdefault(id(entry[0]), (entry[0], []))[1].append((entry[1], job))
+    asked = {}
+    for stack, members in by_stack.values():
+        block = stack.ask([row for row, _ in members], [job.rng for _, job in members])
+        asked.update({id(job): thetas for (_, job), thetas in zip(members, block)})
+    return asked
 
 
 def _sink(rows: list, recorded: int | None, job: Job) -> list | None:
@@ -162,15 +201,21 @@ def _sink(rows: list, recorded: int | None, job: Job) -> list | None:
     return rows if recorded is None or job.setting_index < recorded else None
 
 
-def _tell_all(told: list, settings, rows: list, on_divergence: str, recorded: int | None = None) -> None:
+def _tell_all(told: list, settings, rows: list, on_divergence: str, recorded: int | None = None,
+              stacked: dict | None = None) -> None:
     """Each job's evaluated samples ``(job, thetas, returns)`` told to its optimizer, as one
     ``tell`` after the other; a setting's repetitions whose optimizer class has ``tell_many``
-    (the policy gradient) in one batched update, with the same numbers."""
-    prepared, batchable = [], {}
+    (PGPE) in one batched update, and those in a stack (``stacked``, ``_stacks``) as one, with the
+    same numbers."""
+    prepared, batchable, stacks = [], {}, {}
     for job, thetas, mine in told:
+        entry = (stacked or {}).get(id(job))
+        if entry is not None and entry[1] in entry[0].live:
+            stacks.setdefault(id(entry[0]), (entry[0], []))[1].append((entry[1], job, thetas, mine))
+            continue
         learning, reported = learning_and_reported(mine)
         _keep_best(job, thetas, reported)
-        tells = not _reached(job, settings[job.setting_index], reported)
+        tells = not _reached(job, settings[job.setting_index], np.maximum.reduce(reported))
         prepared.append((job, thetas, learning, reported, tells))
         if tells and callable(getattr(type(job.optimizer), "tell_many", None)):
             batchable.setdefault(job.setting_index, []).append(len(prepared) - 1)
@@ -191,6 +236,39 @@ def _tell_all(told: list, settings, rows: list, on_divergence: str, recorded: in
             return reported
 
         _finish_iteration(job, settings[job.setting_index], update, _sink(rows, recorded, job), on_divergence)
+    for stack, members in stacks.values():
+        _tell_stack(stack, members, settings, rows, on_divergence, recorded)
+
+
+def _tell_stack(stack, members: list, settings, rows: list, on_divergence: str, recorded: int | None) -> None:
+    """``_tell_all`` for the jobs of one stack, ``members`` ``(row, job, thetas, returns)``: each step
+    (best sample, stop rule, tell, metric row) for all of them at once. A row the stack cannot
+    update (non-finite returns or state) leaves it and is told alone, as ``_tell_all`` would."""
+    setting, block = settings[members[0][1].setting_index], np.stack([mine for *_, mine in members])
+    learning, reported = (block, block) if block.ndim == 2 else (block[:, :, 0], block[:, :, 1])  # learning_and_reported
+    with np.errstate(invalid="ignore"):
+        tops = np.maximum.reduce(reported, axis=1).tolist()
+    telling = []
+    for i, (_, job, thetas, _) in enumerate(members):
+        if not tops[i] <= job.best_return:  # a new best, or NaN: _keep_best decides
+            _keep_best(job, thetas, reported[i])
+        if not _reached(job, setting, tops[i]):
+            telling.append(i)
+    told = stack.tell([members[i][0] for i in telling], learning[telling]) if telling else []
+    alone = {i for i, ok in zip(telling, told) if not ok}
+    stack.release([members[i][0] for i in alone])
+    sink = _sink(rows, recorded, members[0][1])
+    if sink is not None:
+        with np.errstate(over="ignore", invalid="ignore"):
+            stats = list(zip(mean(reported, axis=1).tolist(), tops,
+                             mean(stack.stds[[row for row, *_ in members]], axis=1).tolist()))
+    for i, (row, job, _, _) in enumerate(members):
+        if i not in alone:
+            _count_iteration(job, setting, reported.shape[1], sink, stats[i] if sink is not None else None)
+            if job.done:
+                stack.release([row])
+    # their own tells (the best sample and the stop rule come out as above): an error, or a penalty
+    _tell_all([members[i][1:] for i in sorted(alone)], settings, rows, on_divergence, recorded)
 
 
 def _keep_best(job: Job, thetas: np.ndarray, reported: np.ndarray) -> None:
@@ -202,9 +280,10 @@ def _keep_best(job: Job, thetas: np.ndarray, reported: np.ndarray) -> None:
         job.best_return, job.best_theta = float(reported[k]), thetas[k].copy()
 
 
-def _reached(job: Job, setting: Setting, reported: np.ndarray) -> bool:
-    """The stop rule, checked before ``tell``: does this iteration's best sample have ``-return < stop_below``?"""
-    if setting.stop_below is not None and -np.maximum.reduce(reported) < setting.stop_below:
+def _reached(job: Job, setting: Setting, best) -> bool:
+    """The stop rule, checked before ``tell``: does this iteration's best return ``best`` (the
+    maximum of the reported returns) have ``-best < stop_below``?"""
+    if setting.stop_below is not None and -best < setting.stop_below:
         job.reached_at = job.iteration
     return job.reached_at >= 0
 
@@ -218,7 +297,7 @@ def _step_iteration(job: Job, setting: Setting, task) -> np.ndarray:
 
 def _tell_episodes(job: Job, setting: Setting, episodes) -> np.ndarray:
     reported = np.asarray(episodes.info.get("reported", episodes.returns), dtype=float)
-    if not _reached(job, setting, reported):
+    if not _reached(job, setting, np.maximum.reduce(reported)):
         job.optimizer.tell(episodes)
     return reported
 
@@ -258,12 +337,20 @@ def _finish_iteration(job: Job, setting: Setting, update, rows: list | None, on_
                                  "run with on_divergence = 'stop' to record diverged repetitions and go on") from None
         job.diverged_at, job.done = it, True
         return
-    job.episodes += int(returns.shape[0])
-    job.iteration += 1
+    stats = None
     if rows is not None:
         with np.errstate(over="ignore", invalid="ignore"):
-            rows.append((job.setting_index, job.repetition, it, job.episodes, mean(returns),
-                         float(np.maximum.reduce(returns)), mean(np.asarray(job.optimizer.std, dtype=float))))
+            stats = mean(returns), float(np.maximum.reduce(returns)), mean(np.asarray(job.optimizer.std, dtype=float))
+    _count_iteration(job, setting, int(returns.shape[0]), rows, stats)
+
+
+def _count_iteration(job: Job, setting: Setting, n_rollouts: int, rows: list | None, stats: tuple | None) -> None:
+    """The end of a job's iteration of ``n_rollouts``: counted, its metric row ``(mean return, max
+    return, mean std)`` = ``stats`` appended to ``rows`` (None: no row), the job marked done where it ends."""
+    job.episodes += n_rollouts
+    job.iteration += 1
+    if rows is not None:
+        rows.append((job.setting_index, job.repetition, job.iteration - 1, job.episodes, *stats))
     mark_done(job, setting)
 
 

@@ -70,11 +70,16 @@ class DiagonalGaussian:
 
         ``F_mumu = 1/sigma^2``; ``F_sigmasigma = 2/sigma^2``; ``F_ss = 2`` for ``s = log sigma``.
         """
-        std_part = 2.0 / self.std**2 if std_parameterization == "std" else np.full(self.dim, 2.0)
-        return np.concatenate([1.0 / self.std**2, std_part])
+        return fisher_diagonal(self.std, std_parameterization)
 
     def entropy(self) -> float:
         return float(np.sum(np.log(self.std)) + 0.5 * self.dim * (1.0 + _LOG_2PI))
+
+
+def fisher_diagonal(std: np.ndarray, std_parameterization: str = "std") -> np.ndarray:
+    """``DiagonalGaussian.fisher_diagonal`` of stds ``(..., d)`` (several Gaussians at once): ``(..., 2d)``."""
+    std_part = 2.0 / std**2 if std_parameterization == "std" else np.full(std.shape, 2.0)
+    return np.concatenate([1.0 / std**2, std_part], axis=-1)
 
 
 def _cholesky(cov: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ from functools import partial
 import numpy as np
 
 from policysearch._fastmath import mean as fast_mean
-from policysearch._validation import check_choice, check_positive
+from policysearch._validation import all_finite, check_choice, check_positive
 from policysearch.search.base import (
     check_finite_state,
     check_nonfinite_policy,
@@ -41,7 +41,7 @@ from policysearch.search.baselines import (
     normalize_gradient,
     normalize_returns,
 )
-from policysearch.search.gaussian import DiagonalGaussian
+from policysearch.search.gaussian import DiagonalGaussian, fisher_diagonal
 from policysearch.search.stopping import StoppingConfig, StoppingRules
 
 STD_PARAMETERIZATIONS = ("std", "log")
@@ -152,30 +152,29 @@ class PolicyGradient(StoppingRules):
         if not ready:
             return outcomes
         cfg, first = optimizers[0].config, optimizers[ready[0][0]].distribution
-        if cfg.normalize != "none" or cfg.baseline == "optimal" or (2 if cfg.learn_std else 1) * first.dim < 2:
-            batched = False  # these reduce differently in a batch (norms, products): one tell each
-        else:
-            batched = all(optimizers[k].config == cfg and optimizers[k].distribution.dim == first.dim
-                          and t.shape == ready[0][1].shape for k, t, _ in ready)
+        batched = _batchable(cfg, first.dim) and all(
+            optimizers[k].config == cfg and optimizers[k].distribution.dim == first.dim
+            and t.shape == ready[0][1].shape for k, t, _ in ready)
         if not batched:
             return each_outcome(outcomes, [(k, partial(optimizers[k].tell, t, r)) for k, t, r in ready])
         means = np.stack([optimizers[k].distribution.mean for k, _, _ in ready])  # (R, d)
         stds = np.stack([optimizers[k].distribution.std for k, _, _ in ready])
-        thetas_ = np.stack([t for _, t, _ in ready])  # (R, N, d)
         returns_ = np.stack([r for _, _, r in ready])  # (R, N)
-        with np.errstate(over="ignore", invalid="ignore"):
-            scores = _scores(cfg, thetas_ - means[:, None, :], stds[:, None, :])  # (R, N, K)
-            b = fast_mean(returns_, axis=1) if cfg.baseline == "mean" else np.zeros(len(ready))  # baseline()
-            # (R, K): likelihood_ratio_gradient's mean over the samples, row by row
-            grads = fast_mean(scores * (returns_[:, :, None] - b[:, None, None]), axis=1)
-            if cfg.natural:
-                parts = cfg.std_parameterization
-                fisher = np.stack([optimizers[k].distribution.fisher_diagonal(parts) for k, _, _ in ready])
-                grads = grads / fisher[:, : grads.shape[1]]
-            new_means, new_stds = _step(cfg, means, stds, grads)
+        new_means, new_stds, grads = _stacked_update(cfg, means, stds, np.stack([t for _, t, _ in ready]), returns_)
         return each_outcome(outcomes, [(k, partial(optimizers[k]._accept, new_means[row].copy(), new_stds[row],
                                                    grads[row].copy(), returns_[row]))
                                        for row, (k, _, _) in enumerate(ready)])
+
+    @staticmethod
+    def stacked(optimizers: list) -> "PolicyGradientStack | None":
+        """A ``PolicyGradientStack`` of ``optimizers`` (the runner's lock-step fast path), or None where
+        their updates do not batch (configs or dimensions differ, samples pending, stopping rules on)."""
+        first = optimizers[0]
+        if len(optimizers) < 2 or not _batchable(first.config, first.distribution.dim) or any(
+                o.config != first.config or o.distribution.dim != first.distribution.dim or o._asked is not None
+                or o.stopping_enabled for o in optimizers):
+            return None
+        return PolicyGradientStack(optimizers)
 
     def state_dict(self) -> dict:
         return saved_state(self, mean=self.distribution.mean, std=self.distribution.std, asked=self._asked,
@@ -187,6 +186,110 @@ class PolicyGradient(StoppingRules):
         restore_progress(opt, state, "asked")
         opt._restore_stopping(state)
         return opt
+
+
+def _batchable(cfg: PolicyGradientConfig, dim: int) -> bool:
+    """Do a batch's updates give each optimizer's own numbers? Not where the update reduces
+    differently in a batch (the norms of the normalisations)."""
+    return cfg.normalize == "none" and (2 if cfg.learn_std else 1) * dim >= 2
+
+
+def _baselines(kind: str, scores: np.ndarray, returns: np.ndarray) -> np.ndarray:
+    """``baseline(kind, ...)`` of ``R`` batches at once, ``scores (R, N, K)``, ``returns (R, N)``: ``(R, 1, 1)``,
+    or ``(R, 1, K)`` for ``"optimal"`` (the same sums: a matrix-vector product per batch, as its ``weight.T @ R``)."""
+    if kind == "none":
+        return np.zeros((returns.shape[0], 1, 1))
+    mean_returns = fast_mean(returns, axis=1)
+    if kind == "mean":
+        return mean_returns[:, None, None]
+    weight = scores**2
+    total = np.add.reduce(weight, axis=1)  # (R, K)
+    out = np.repeat(mean_returns[:, None], total.shape[1], axis=1)  # where a component's weights are all 0
+    weighted = (weight.transpose(0, 2, 1) @ returns[:, :, None])[:, :, 0]  # (R, K)
+    return np.divide(weighted, total, out=out, where=total > 0)[:, None, :]
+
+
+def _stacked_update(cfg: PolicyGradientConfig, means: np.ndarray, stds: np.ndarray, thetas: np.ndarray,
+                    returns: np.ndarray):
+    """``(new means, new stds, gradients)`` of ``R`` optimizers' tells at once, each row bit for bit its
+    own ``tell``'s: ``means``, ``stds`` ``(R, d)``, ``thetas (R, N, d)``, ``returns (R, N)``; gradients ``(R, K)``."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        scores = _scores(cfg, thetas - means[:, None, :], stds[:, None, :])  # (R, N, K)
+        grads = fast_mean(scores * (returns[:, :, None] - _baselines(cfg.baseline, scores, returns)), axis=1)
+        if cfg.natural:
+            grads = grads / fisher_diagonal(stds, cfg.std_parameterization)[:, : grads.shape[1]]
+        new_means, new_stds = _step(cfg, means, stds, grads)
+    return new_means, new_stds, grads
+
+
+class PolicyGradientStack:
+    """A setting's repetitions (``PolicyGradient.stacked``) with their means and stds held as ``(R, d)``
+    arrays while the runner advances them in lock-step (``experiments.jobs.advance``): ``ask`` and
+    ``tell`` give each optimizer's own numbers bit for bit, without each one's ~20 numpy calls and
+    checks an iteration. The optimizers are stale until ``release`` writes their state back.
+
+    ``rows`` index ``optimizers``. A row whose returns or new state are not finite is left as it
+    was (``tell`` says which): release it and let its own ``tell`` raise or apply its penalty."""
+
+    def __init__(self, optimizers: list) -> None:
+        self.optimizers, self.config = list(optimizers), optimizers[0].config
+        self.means = np.stack([o.distribution.mean for o in self.optimizers])
+        self.stds = np.stack([o.distribution.std for o in self.optimizers])
+        self.live = set(range(len(self.optimizers)))  # rows not released
+        self._told = [0] * len(self.optimizers)  # tells since the stack was made, and the last gradients
+        self._gradients: list = [None] * len(self.optimizers)
+        self._asked_at: dict[int, int] = {}  # row -> its place in the last ask's samples (len(rows), N, d)
+        self._asked: np.ndarray | None = None
+        self._pending: set[int] = set()  # rows asked and not yet told
+
+    def ask(self, rows: list[int], rngs: list) -> np.ndarray:
+        """Each row's ``ask(rng)`` ``(N, d)``, as one ``(len(rows), N, d)`` array."""
+        n, d = self.config.n_samples, self.means.shape[1]
+        z = np.empty((len(rows), n, d))
+        for out, rng in zip(z, rngs):
+            rng.standard_normal(out=out)  # the draws of standard_normal((n, d)), in its order
+        self._asked_at = {row: i for i, row in enumerate(rows)}
+        self._asked = self.means[rows, None, :] + self.stds[rows, None, :] * z
+        self._pending = set(rows)
+        return self._asked
+
+    def tell(self, rows: list[int], returns: np.ndarray) -> list[bool]:
+        """Tell ``rows`` (asked by the last ``ask``) their returns ``(len(rows), N)``; True for each row
+        updated, False for one left as it was."""
+        positions = [self._asked_at[row] for row in rows]
+        thetas = self._asked if positions == list(range(self._asked.shape[0])) else self._asked[positions]
+        ok = np.ones(len(rows), dtype=bool)
+        if not all_finite(returns):
+            ok &= np.isfinite(returns).all(axis=1)
+        means, stds = self.means[rows], self.stds[rows]
+        new_means, new_stds, grads = _stacked_update(self.config, means, stds, thetas, returns)
+        if not (all_finite(new_means) and all_finite(new_stds)):
+            ok &= np.isfinite(new_means).all(axis=1) & np.isfinite(new_stds).all(axis=1)
+        updated = np.flatnonzero(ok)
+        rows_updated = [rows[i] for i in updated]
+        self.means[rows_updated], self.stds[rows_updated] = new_means[updated], new_stds[updated]
+        for i, row in zip(updated.tolist(), rows_updated):
+            self._told[row] += 1
+            self._gradients[row] = grads[i]
+            self._pending.discard(row)
+        return ok.tolist()
+
+    def release(self, rows=None) -> None:
+        """Write the state of ``rows`` (None: every live row) back to their optimizers and drop them
+        from the stack; a row asked and not told keeps its samples pending, as after its own ``ask``."""
+        n = self.config.n_samples
+        for row in sorted(self.live if rows is None else set(rows) & self.live):
+            opt = self.optimizers[row]
+            opt.distribution = DiagonalGaussian._trusted(self.means[row].copy(), self.stds[row].copy())
+            if self._told[row]:
+                opt.last_gradient = self._gradients[row].copy()
+                opt.iteration += self._told[row]
+                opt.evaluations += self._told[row] * n  # what _told counts with the rules off
+                self._told[row] = 0
+            if row in self._pending:
+                opt._asked = self._asked[self._asked_at[row]].copy()
+                self._pending.discard(row)
+            self.live.discard(row)
 
 
 def _scores(cfg: PolicyGradientConfig, diff: np.ndarray, std: np.ndarray) -> np.ndarray:

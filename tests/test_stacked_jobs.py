@@ -1,0 +1,130 @@
+"""The runner's stacked repetitions (``jobs.advance`` with ``PolicyGradient.stacked``) give every
+job what advancing it alone gives, bit for bit: samples, updates, best samples, stop rules,
+divergences, penalties, metric rows, and the state an interrupted iteration leaves."""
+
+import json
+
+import numpy as np
+import pytest
+
+from policysearch.experiments import Setting
+from policysearch.experiments.jobs import advance, new_job, task_for
+from policysearch.search import PolicyGradient
+from policysearch.search.policy_gradient import PolicyGradientStack
+
+
+def pg(key, task="ball-throw", **options):
+    return Setting(key=key, task=task, optimizer="policy-gradient", optimizer_options=options, initial_mean=0.5,
+                   initial_std=5.0 if task == "ball-throw" else 0.5, iterations=40, repetitions=4)
+
+
+SETTINGS = (
+    pg("plain"),
+    pg("mean", baseline="mean", learning_rate=0.2),
+    pg("var", baseline="mean", learn_std=True, std_min=0.5, max_std_change=0.1),
+    pg("log-natural", baseline="mean", learn_std=True, std_parameterization="log", natural=True, learning_rate=0.05),
+    pg("optimal", baseline="optimal"),
+    pg("normalized", baseline="mean", normalize="gradient-norm"),  # not stacked: norms reduce differently in a batch
+    pg("diverges", learning_rate=1e5, learn_std=True),  # some repetitions overflow within the 40 iterations
+    # a stop rule on the sphere: repetitions end at different iterations, with samples asked and not told
+    Setting(key="reach", task="sphere", task_options={"dim": 3}, optimizer="policy-gradient",
+            optimizer_options={"baseline": "mean", "n_samples": 8, "learning_rate": 0.05}, initial_mean=1.0,
+            initial_std=0.3, iterations=40, repetitions=4, stop_below=0.2),
+)
+
+
+def _state(job):
+    opt = job.optimizer
+    state = json.dumps(opt.state_dict(), sort_keys=True, default=lambda a: np.asarray(a).tobytes().hex())
+    gradient = None if opt.last_gradient is None else opt.last_gradient.tobytes()
+    best = None if job.best_theta is None else job.best_theta.tobytes()
+    return (job.iteration, job.episodes, job.diverged_at, job.reached_at, job.done, job.best_return, best, state,
+            gradient, opt.evaluations)
+
+
+def _jobs(settings):
+    return [new_job(settings, i, r) for i, s in enumerate(settings) for r in range(s.repetitions)]
+
+
+def test_stacked_repetitions_end_where_each_alone_ends_bit_for_bit():
+    together, alone = _jobs(SETTINGS), _jobs(SETTINGS)
+    rows = advance(together, SETTINGS, 7, on_divergence="stop")  # two calls: the stacks are released and remade
+    rows += advance(together, SETTINGS, 100, on_divergence="stop")
+    rows_alone = [row for job in alone for row in advance([job], SETTINGS, 100, on_divergence="stop")]
+    assert sorted(rows) == sorted(rows_alone)
+    for a, b in zip(together, alone):
+        assert _state(a) == _state(b)
+    diverged = [j for j in together if j.diverged_at >= 0]
+    reached = [j for j in together if j.reached_at >= 0]
+    assert 6 in {j.setting_index for j in diverged}  # the comparison covered divergences ...
+    assert len({j.reached_at for j in reached}) > 1  # ... and stop rules met at different iterations
+    assert all(j.optimizer._asked is not None for j in reached)  # asked, not told, as after their own ask
+    assert PolicyGradient.stacked([j.optimizer for j in together[:4]]) is not None
+
+
+class SometimesNaN:
+    """The sphere, with NaN returns for samples whose first coordinate is above 1.2."""
+
+    deterministic, dim = True, 2
+
+    def evaluate(self, thetas, rng=None):
+        returns = -np.sum(thetas**2, axis=1)
+        return np.where(thetas[:, 0] > 1.2, np.nan, returns)
+
+
+def test_a_repetition_with_nonfinite_returns_leaves_the_stack_and_takes_its_penalty():
+    setting = (Setting(key="penalty", task="sphere", task_options={"dim": 2}, optimizer="policy-gradient",
+                       optimizer_options={"baseline": "mean", "n_samples": 6, "nonfinite": "penalty"},
+                       initial_mean=1.0, initial_std=0.3, iterations=30, repetitions=5),)
+    tasks = {0: SometimesNaN()}
+    together, alone = _jobs(setting), _jobs(setting)
+    rows = advance(together, setting, 30, tasks=tasks)
+    rows_alone = [row for job in alone for row in advance([job], setting, 30, tasks=tasks)]
+    assert sorted(map(repr, rows)) == sorted(map(repr, rows_alone))  # NaN means: compare their text
+    assert any(np.isnan(row[4]) for row in rows)  # some iterations had NaN returns, all were told their penalty
+    for a, b in zip(together, alone):
+        assert _state(a) == _state(b) and a.iteration == 30
+
+
+class Failing:
+    """Ball throw whose third evaluation raises."""
+
+    def __init__(self):
+        self.task, self.calls = task_for(SETTINGS[0]), 0
+
+    def __getattr__(self, name):
+        return getattr(self.task, name)
+
+    def evaluate(self, thetas, rng=None):
+        self.calls += 1
+        if self.calls == 3:
+            raise RuntimeError("simulator crashed")
+        return self.task.evaluate(thetas, rng)
+
+
+def test_an_iteration_that_raises_leaves_each_optimizer_as_its_own_ask_would():
+    settings = SETTINGS[:2]
+    together, alone = _jobs(settings), _jobs(settings)
+    with pytest.raises(RuntimeError, match="crashed"):
+        advance(together, settings, 10, tasks={0: (task := Failing()), 1: task})
+    for job in alone:  # the same two updates, then the third ask
+        advance([job], settings, 2)
+        job.optimizer.ask(job.rng)
+    for a, b in zip(together, alone):
+        assert _state(a) == _state(b) and a.optimizer._asked is not None
+
+
+def test_the_stack_is_refused_where_its_numbers_would_differ():
+    def opts(**options):
+        return [PolicyGradient(np.zeros(3), 1.0, **options) for _ in range(3)]
+
+    assert isinstance(PolicyGradient.stacked(opts()), PolicyGradientStack)
+    assert PolicyGradient.stacked(opts()[:1]) is None  # one repetition: nothing to batch
+    assert isinstance(PolicyGradient.stacked(opts(baseline="optimal")), PolicyGradientStack)
+    assert PolicyGradient.stacked(opts(normalize="gradient-norm")) is None
+    assert PolicyGradient.stacked(opts(stop_rules=True)) is None  # the rules read each optimizer every generation
+    mixed = opts() + [PolicyGradient(np.zeros(3), 1.0, learning_rate=0.5)]
+    assert PolicyGradient.stacked(mixed) is None
+    pending = opts()
+    pending[1].ask(np.random.default_rng(0))
+    assert PolicyGradient.stacked(pending) is None
