@@ -51,7 +51,9 @@ class _Timed:
         self.seconds += time.perf_counter() - start
         return out
 
-    def evaluate_seeded(self, thetas, seeds):
+    def timed_evaluate(self, thetas, seeds):
+        """``evaluate_seeded(task, ...)``, timed. (Not named ``evaluate_seeded``: the runner draws no
+        seeds for a deterministic task without one, and must see the task as it is.)"""
         from policysearch.tasks.base import evaluate_seeded
 
         self.asked.append(np.array(thetas))
@@ -92,7 +94,7 @@ def measure(settings, n_iterations: int, batch: int, repeats: int = 3) -> dict:
             evaluate_seeded(task, np.zeros((2, task.dim)), np.arange(2, dtype=np.uint64))
     work = [jobs.new_job(settings, i, r) for i, s in enumerate(settings) for r in range(s.repetitions)]
     start = time.perf_counter()  # advance with the timed wrappers as the tasks
-    jobs.advance(work, settings, n_iterations, lambda t, th, sd: t.evaluate_seeded(th, sd), "stop",
+    jobs.advance(work, settings, n_iterations, lambda t, th, sd: t.timed_evaluate(th, sd), "stop",
                  {i: timed[jobs.task_key(s)][1] for i, s in enumerate(settings)})
     loop = time.perf_counter() - start
     rollouts = sum(w.rollouts for _, w in timed.values())
@@ -164,7 +166,11 @@ def main(argv=None) -> int:
     parser.add_argument("--batch", type=int, default=1000, help="rows per call of the floor's evaluations (default 1000)")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
-    print(f"machine: {cpu_model()}, {os.cpu_count()} cores; Python {sys.version.split()[0]}, numpy {np.__version__}\n")
+    from policysearch.experiments.backends import pin_blas_threads
+
+    pin_blas_threads()  # one BLAS thread, as the runner's loop (and its workers) run: threads cost more here than they save
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores; Python {sys.version.split()[0]}, numpy {np.__version__}; "
+          "one BLAS thread, as the runner's loop\n")
     for name in args.preset or ["hw5", "pole-balancing"]:
         print("\n".join(preset_table(name, args.iterations, args.batch, args.workers)))
     return 0

@@ -254,14 +254,17 @@ def _tell_stack(stack, members: list, settings, rows: list, on_divergence: str, 
             _keep_best(job, thetas, reported[i])
         if not _reached(job, setting, tops[i]):
             telling.append(i)
-    told = stack.tell([members[i][0] for i in telling], learning[telling]) if telling else []
+    every = len(telling) == len(members)
+    told = stack.tell([members[i][0] for i in telling], learning if every else learning[telling]) if telling else []
     alone = {i for i, ok in zip(telling, told) if not ok}
-    stack.release([members[i][0] for i in alone])
+    if alone:
+        stack.release([members[i][0] for i in alone])
     sink = _sink(rows, recorded, members[0][1])
     if sink is not None:
+        stack_rows = [row for row, *_ in members]
+        stds = stack.stds if stack_rows == list(range(stack.stds.shape[0])) else stack.stds[stack_rows]
         with np.errstate(over="ignore", invalid="ignore"):
-            stats = list(zip(mean(reported, axis=1).tolist(), tops,
-                             mean(stack.stds[[row for row, *_ in members]], axis=1).tolist()))
+            stats = list(zip(mean(reported, axis=1).tolist(), tops, mean(stds, axis=1).tolist()))
     for i, (row, job, _, _) in enumerate(members):
         if i not in alone:
             _count_iteration(job, setting, reported.shape[1], sink, stats[i] if sink is not None else None)

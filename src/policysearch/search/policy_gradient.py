@@ -249,7 +249,9 @@ class PolicyGradientStack:
         for out, rng in zip(z, rngs):
             rng.standard_normal(out=out)  # the draws of standard_normal((n, d)), in its order
         self._asked_at = {row: i for i, row in enumerate(rows)}
-        self._asked = self.means[rows, None, :] + self.stds[rows, None, :] * z
+        every = len(rows) == self.means.shape[0]  # then rows is range(R): no gathers
+        means, stds = (self.means, self.stds) if every else (self.means[rows], self.stds[rows])
+        self._asked = means[:, None, :] + stds[:, None, :] * z
         self._pending = set(rows)
         return self._asked
 
@@ -257,21 +259,24 @@ class PolicyGradientStack:
         """Tell ``rows`` (asked by the last ``ask``) their returns ``(len(rows), N)``; True for each row
         updated, False for one left as it was."""
         positions = [self._asked_at[row] for row in rows]
-        thetas = self._asked if positions == list(range(self._asked.shape[0])) else self._asked[positions]
-        ok = np.ones(len(rows), dtype=bool)
-        if not all_finite(returns):
-            ok &= np.isfinite(returns).all(axis=1)
-        means, stds = self.means[rows], self.stds[rows]
+        every = positions == list(range(self.means.shape[0]))  # rows is range(R), all asked: no gathers
+        thetas = self._asked if every else self._asked[positions]
+        means, stds = (self.means, self.stds) if every else (self.means[rows], self.stds[rows])
         new_means, new_stds, grads = _stacked_update(self.config, means, stds, thetas, returns)
-        if not (all_finite(new_means) and all_finite(new_stds)):
-            ok &= np.isfinite(new_means).all(axis=1) & np.isfinite(new_stds).all(axis=1)
-        updated = np.flatnonzero(ok)
-        rows_updated = [rows[i] for i in updated]
-        self.means[rows_updated], self.stds[rows_updated] = new_means[updated], new_stds[updated]
-        for i, row in zip(updated.tolist(), rows_updated):
+        ok = np.ones(len(rows), dtype=bool)
+        if not (all_finite(returns) and all_finite(new_means) and all_finite(new_stds)):
+            ok = np.isfinite(returns).all(axis=1) & np.isfinite(new_means).all(axis=1) & np.isfinite(new_stds).all(axis=1)
+        if every and ok.all():
+            self.means, self.stds = new_means, new_stds  # new arrays (or, a fixed std, the same values)
+            rows_updated, updated = rows, range(len(rows))
+        else:
+            updated = np.flatnonzero(ok).tolist()
+            rows_updated = [rows[i] for i in updated]
+            self.means[rows_updated], self.stds[rows_updated] = new_means[updated], new_stds[updated]
+        for i, row in zip(updated, rows_updated):
             self._told[row] += 1
             self._gradients[row] = grads[i]
-            self._pending.discard(row)
+        self._pending.difference_update(rows_updated)
         return ok.tolist()
 
     def release(self, rows=None) -> None:
