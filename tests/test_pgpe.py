@@ -285,29 +285,3 @@ def test_numerics_under_scaled_constant_and_outlier_returns(exponent, kind, symm
         assert np.all(np.isfinite(opt.mean)) and np.all(np.isfinite(opt.std))
         assert np.all(opt.std >= opt.std_min) and np.all(opt.std > 0)
         assert np.isfinite(opt.baseline)
-
-
-@pytest.mark.parametrize("options", [{}, {"n_pairs": 3}, {"n_pairs": 2, "weight_decay": 0.01, "std_min": 0.05}])
-def test_tell_many_equals_one_tell_after_the_other_bit_for_bit(options):
-    # the runner tells a setting's repetitions in one batch (jobs._tell_all): the numbers must not move
-    def fleet():
-        return [PGPE(np.full(4, 0.3 * r), 2.0, **options) for r in range(5)]
-
-    alone, together = fleet(), fleet()
-    rngs = [np.random.default_rng(r) for r in range(5)], [np.random.default_rng(r) for r in range(5)]
-    for it in range(60):
-        asked = [opt.ask(rng) for opt, rng in zip(alone, rngs[0])]
-        returns = [-np.sum(t**2, axis=1) + (np.nan if it == 30 and k == 2 else 0.0) for k, t in enumerate(asked)]
-        expected = []
-        for opt, t, r in zip(alone, asked, returns):
-            try:
-                opt.tell(t, r)
-                expected.append(None)
-            except NonFiniteError as exc:  # repetition 2 at iteration 30: NaN returns, its state unchanged
-                expected.append(str(exc))
-        got = PGPE.tell_many(together, [opt.ask(rng) for opt, rng in zip(together, rngs[1])], returns)
-        assert [None if g is None else str(g) for g in got] == expected
-    for a, b in zip(alone, together):
-        assert np.array_equal(a.mean, b.mean) and np.array_equal(a.std, b.std)
-        assert (a.baseline, a.best, a.iteration) == (b.baseline, b.best, b.iteration)
-    assert [a.iteration for a in alone] == [60, 60, 59, 60, 60]  # the NaN batch was refused, and only that one

@@ -9,7 +9,7 @@ import pytest
 
 from policysearch.experiments import Setting
 from policysearch.experiments.jobs import advance, new_job, task_for
-from policysearch.search import PolicyGradient
+from policysearch.search import PGPE, PolicyGradient
 from policysearch.search.policy_gradient import PolicyGradientStack
 
 
@@ -26,6 +26,11 @@ SETTINGS = (
     pg("optimal", baseline="optimal"),
     pg("normalized", baseline="mean", normalize="gradient-norm"),  # not stacked: norms reduce differently in a batch
     pg("diverges", learning_rate=1e5, learn_std=True),  # some repetitions overflow within the 40 iterations
+    # stopping rules read each optimizer's state every generation: tolx ends the repetitions at different iterations
+    Setting(key="rules", task="sphere", task_options={"dim": 3}, optimizer="policy-gradient",
+            optimizer_options={"baseline": "mean", "learn_std": True, "std_parameterization": "log", "n_samples": 8,
+                               "learning_rate": 0.3, "stop_rules": True, "tolx": 0.8},
+            initial_mean=1.0, initial_std=0.3, iterations=40, repetitions=4),
     # a stop rule on the sphere: repetitions end at different iterations, with samples asked and not told
     Setting(key="reach", task="sphere", task_options={"dim": 3}, optimizer="policy-gradient",
             optimizer_options={"baseline": "mean", "n_samples": 8, "learning_rate": 0.05}, initial_mean=1.0,
@@ -33,10 +38,31 @@ SETTINGS = (
 )
 
 
+def pgpe(key, task="sphere", **options):
+    extra = {k: options.pop(k) for k in ("stop_below", "paired_seeds", "task_options") if k in options}
+    return Setting(key=key, task=task, task_options=extra.pop("task_options", {"dim": 4}), optimizer="pgpe",
+                   optimizer_options=options, initial_mean=1.0, initial_std=0.5, iterations=300, repetitions=4, **extra)
+
+
+PGPE_SETTINGS = (
+    pgpe("one-pair"),
+    pgpe("three-pairs", n_pairs=3, learning_rate=0.1),
+    pgpe("decay-floor", n_pairs=2, weight_decay=0.01, std_min=0.05),
+    pgpe("rules", stop_rules=True, tolx=0.01),  # the rules end the repetitions at different iterations
+    pgpe("reach", stop_below=1e-4),
+    pgpe("normalized", update="normalized"),  # not stacked: one tell each
+    pgpe("diverges", learning_rate=1e200, sigma_learning_rate=1e200),
+    # seeded returns (the cart-pole), one seed per antithetic pair
+    Setting(key="cart-pole", task="cart-pole", optimizer="pgpe", initial_mean=0.0, initial_std=2.0, iterations=40,
+            repetitions=3, paired_seeds=True),
+)
+
+
 def _state(job):
     opt = job.optimizer
     state = json.dumps(opt.state_dict(), sort_keys=True, default=lambda a: np.asarray(a).tobytes().hex())
-    gradient = None if opt.last_gradient is None else opt.last_gradient.tobytes()
+    gradient = getattr(opt, "last_gradient", None)
+    gradient = None if gradient is None else gradient.tobytes()
     best = None if job.best_theta is None else job.best_theta.tobytes()
     return (job.iteration, job.episodes, job.diverged_at, job.reached_at, job.done, job.best_return, best, state,
             gradient, opt.evaluations)
@@ -44,6 +70,22 @@ def _state(job):
 
 def _jobs(settings):
     return [new_job(settings, i, r) for i, s in enumerate(settings) for r in range(s.repetitions)]
+
+
+def test_stacked_pgpe_repetitions_end_where_each_alone_ends_bit_for_bit():
+    together, alone = _jobs(PGPE_SETTINGS), _jobs(PGPE_SETTINGS)
+    rows = advance(together, PGPE_SETTINGS, 3, on_divergence="stop")  # the first update only sets the baselines
+    rows += advance(together, PGPE_SETTINGS, 1000, on_divergence="stop")
+    rows_alone = [row for job in alone for row in advance([job], PGPE_SETTINGS, 1000, on_divergence="stop")]
+    assert sorted(rows) == sorted(rows_alone)
+    for a, b in zip(together, alone):
+        assert _state(a) == _state(b)
+    ruled, reached = [j for j in together if j.setting_index == 3], [j for j in together if j.setting_index == 4]
+    assert all(j.optimizer.stop() for j in ruled) and len({j.iteration for j in ruled}) > 1
+    assert all(j.reached_at >= 0 for j in reached) and len({j.reached_at for j in reached}) > 1
+    assert all(j.diverged_at >= 0 for j in together if j.setting_index == 6)
+    assert PGPE.stacked([j.optimizer for j in together[:4]]) is not None
+    assert PGPE.stacked([j.optimizer for j in together[20:24]]) is None  # update="normalized"
 
 
 def test_stacked_repetitions_end_where_each_alone_ends_bit_for_bit():
@@ -59,6 +101,8 @@ def test_stacked_repetitions_end_where_each_alone_ends_bit_for_bit():
     assert 6 in {j.setting_index for j in diverged}  # the comparison covered divergences ...
     assert len({j.reached_at for j in reached}) > 1  # ... and stop rules met at different iterations
     assert all(j.optimizer._asked is not None for j in reached)  # asked, not told, as after their own ask
+    ruled = [j for j in together if j.setting_index == 7]
+    assert all(j.optimizer.stop() for j in ruled) and len({j.iteration for j in ruled}) > 1  # stopped at different iterations
     assert PolicyGradient.stacked([j.optimizer for j in together[:4]]) is not None
 
 
@@ -122,7 +166,6 @@ def test_the_stack_is_refused_where_its_numbers_would_differ():
     assert PolicyGradient.stacked(opts()[:1]) is None  # one repetition: nothing to batch
     assert isinstance(PolicyGradient.stacked(opts(baseline="optimal")), PolicyGradientStack)
     assert PolicyGradient.stacked(opts(normalize="gradient-norm")) is None
-    assert PolicyGradient.stacked(opts(stop_rules=True)) is None  # the rules read each optimizer every generation
     mixed = opts() + [PolicyGradient(np.zeros(3), 1.0, learning_rate=0.5)]
     assert PolicyGradient.stacked(mixed) is None
     pending = opts()

@@ -168,7 +168,7 @@ def advance(jobs: list[Job], settings, n_iterations: int, evaluate=evaluate_seed
 
 def _stacks(jobs: list[Job], stepping: dict) -> dict:
     """``{id(job): (stack, row)}`` for the unfinished episodic jobs of each setting whose optimizer
-    class stacks its repetitions (``stacked(optimizers)``: ``PolicyGradient``'s); ``advance`` then
+    class stacks its repetitions (``stacked(optimizers)``, ``search.stacking``); ``advance`` then
     asks and tells them as one batch, with the numbers of one job after the other."""
     groups: dict[int, list[Job]] = {}
     for job in jobs:
@@ -204,10 +204,9 @@ def _sink(rows: list, recorded: int | None, job: Job) -> list | None:
 def _tell_all(told: list, settings, rows: list, on_divergence: str, recorded: int | None = None,
               stacked: dict | None = None) -> None:
     """Each job's evaluated samples ``(job, thetas, returns)`` told to its optimizer, as one
-    ``tell`` after the other; a setting's repetitions whose optimizer class has ``tell_many``
-    (PGPE) in one batched update, and those in a stack (``stacked``, ``_stacks``) as one, with the
-    same numbers."""
-    prepared, batchable, stacks = [], {}, {}
+    ``tell`` after the other; the jobs in a stack (``stacked``, ``_stacks``) as one batch per
+    stack, with the same numbers."""
+    stacks = {}
     for job, thetas, mine in told:
         entry = (stacked or {}).get(id(job))
         if entry is not None and entry[1] in entry[0].live:
@@ -216,22 +215,9 @@ def _tell_all(told: list, settings, rows: list, on_divergence: str, recorded: in
         learning, reported = learning_and_reported(mine)
         _keep_best(job, thetas, reported)
         tells = not _reached(job, settings[job.setting_index], np.maximum.reduce(reported))
-        prepared.append((job, thetas, learning, reported, tells))
-        if tells and callable(getattr(type(job.optimizer), "tell_many", None)):
-            batchable.setdefault(job.setting_index, []).append(len(prepared) - 1)
-    outcomes = {}  # prepared index -> None or the exception its tell raised
-    for members in batchable.values():
-        if len(members) > 1:
-            group = [prepared[i] for i in members]
-            results = type(group[0][0].optimizer).tell_many([p[0].optimizer for p in group], [p[1] for p in group],
-                                                            [p[2] for p in group])
-            outcomes.update(zip(members, results))
-    for i, (job, thetas, learning, reported, tells) in enumerate(prepared):
-        def update(job=job, thetas=thetas, learning=learning, reported=reported, tells=tells, i=i):
-            if i in outcomes:
-                if outcomes[i] is not None:
-                    raise outcomes[i]
-            elif tells:
+
+        def update(job=job, thetas=thetas, learning=learning, reported=reported, tells=tells):
+            if tells:
                 job.optimizer.tell(thetas, learning)
             return reported
 

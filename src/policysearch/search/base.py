@@ -131,30 +131,6 @@ def checked_tell(asked: np.ndarray | None, thetas, returns, config) -> tuple[np.
     return thetas, handle_nonfinite(returns, config.nonfinite, config.penalty)
 
 
-def checked_tells(optimizers: list, thetas: list, returns: list) -> tuple[list, list]:
-    """The start of a ``tell_many``: each optimizer's ``checked_tell``. Returns ``(outcomes, ready)``:
-    ``outcomes[k]`` the exception optimizer ``k``'s check raised, else None; ``ready`` the
-    ``(k, thetas, returns)`` of those that passed."""
-    outcomes, ready = [None] * len(optimizers), []
-    for k, (opt, t, r) in enumerate(zip(optimizers, thetas, returns)):
-        try:
-            ready.append((k, *checked_tell(opt._asked, t, r, opt.config)))
-        except Exception as exc:  # noqa: BLE001  (handed back: the caller raises it for that repetition)
-            outcomes[k] = exc
-    return outcomes, ready
-
-
-def each_outcome(outcomes: list, calls) -> list:
-    """``outcomes`` with ``outcomes[k]`` the exception each ``(k, call)`` of ``calls`` raised (None
-    stays where it returned): in a batched tell, one optimizer's failure stays its own."""
-    for k, call in calls:
-        try:
-            call()
-        except Exception as exc:  # noqa: BLE001
-            outcomes[k] = exc
-    return outcomes
-
-
 def check_finite_state(name: str, **arrays: np.ndarray) -> None:
     """Raise ``NonFiniteError`` naming the optimizer and the arrays that left the finite range."""
     bad = [key for key, value in arrays.items() if not all_finite(value)]

@@ -72,7 +72,6 @@ the literature default, used only if the caller passes it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
 
@@ -84,13 +83,12 @@ from policysearch.search.base import (
     check_nonfinite_policy,
     check_std_min,
     checked_tell,
-    checked_tells,
-    each_outcome,
     resolve_config,
     restore_progress,
     saved_state,
 )
 from policysearch.search.gaussian import DiagonalGaussian
+from policysearch.search.stacking import OptimizerStack
 from policysearch.search.stopping import StoppingConfig, StoppingRules
 
 LITERATURE_INITIAL_STD = 2.0  # PyBrain pgpe.py PGPE.epsilon; the constructor's std wins
@@ -235,36 +233,16 @@ class PGPE(StoppingRules):
         self._told(returns)
 
     @staticmethod
-    def tell_many(optimizers: list, thetas: list, returns: list) -> list:
-        """``[opt.tell(t, r) ...]`` for optimizers of one config and dimension (a setting's
-        repetitions), bit for bit, their PyBrain symmetric updates computed as one batch (a
-        two-sample update is ~150 us of numpy calls). Returns each one's outcome: None, or the
-        exception its ``tell`` raised (its state then unchanged)."""
-        outcomes, ready = checked_tells(optimizers, thetas, returns)
-        cfg = optimizers[0].config
-        batch = [(k, t, r) for k, t, r in ready if optimizers[k].baseline is not None and optimizers[k].config == cfg
-                 and optimizers[k].distribution.dim == optimizers[ready[0][0]].distribution.dim]
-        if cfg.update != "pybrain" or not cfg.symmetric or len(batch) < 2 or optimizers[batch[0][0]].distribution.dim < 2:
-            batch = []  # one tell each: the first update (baselines), and what reduces differently in a batch
-        batched = {k for k, _, _ in batch}
-        each_outcome(outcomes, [(k, partial(optimizers[k].tell, t, r)) for k, t, r in ready if k not in batched])
-        if not batch:
-            return outcomes
-        opts = [optimizers[k] for k, _, _ in batch]
-        returns_ = np.stack([r for _, _, r in batch])  # (R, 2 n_pairs)
-        mus, sigmas = np.stack([o.distribution.mean for o in opts]), np.stack([o.distribution.std for o in opts])
-        tops = np.maximum.reduce(returns_, axis=1)  # np.max without its wrapper
-        best = np.maximum(np.array([o.best for o in opts]), tops)  # best is set after the first update
-        b = np.array([o.baseline for o in opts])
-        n = cfg.n_pairs
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            mu_steps, sigma_steps = _symmetric_steps(n, returns_, best, b, np.stack([o._eps for o in opts]), sigmas)
-            floors = np.stack([o.std_min for o in opts])
-            new_mus, new_sigmas = _stepped(cfg, mus, sigmas, mu_steps, sigma_steps, floors)
-        new_baselines = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * mean((returns_[:, :n] + returns_[:, n:]) / 2, axis=1)
-        return each_outcome(outcomes, [(k, partial(optimizers[k]._accept, new_mus[row].copy(), new_sigmas[row].copy(),
-                                                   float(new_baselines[row]), float(best[row]), returns_[row]))
-                                       for row, (k, _, _) in enumerate(batch)])
+    def stacked(optimizers: list) -> "PGPEStack | None":
+        """A ``PGPEStack`` of ``optimizers`` (the runner's lock-step fast path, ``search.stacking``) for
+        PyBrain's symmetric update, or None (other updates, configs or dimensions that differ, one
+        parameter, samples pending)."""
+        first = optimizers[0]
+        cfg, d = first.config, first.distribution.dim
+        if len(optimizers) < 2 or cfg.update != "pybrain" or not cfg.symmetric or d < 2 or any(
+                o.config != cfg or o.distribution.dim != d or o._asked is not None for o in optimizers):
+            return None
+        return PGPEStack(optimizers)
 
     def _tell_normalized(self, returns) -> None:
         """``update="normalized"`` (module docstring): centred ranks, a step of ``step_size`` sigma along
@@ -356,3 +334,64 @@ def _stepped(cfg: PGPEConfig, mu, sigma, mu_step, sigma_step, std_min):
     """PyBrain's update of ``mu`` and ``sigma`` ``(..., d)`` by the steps (with its wDecay), sigma floored at ``std_min``."""
     new_mu = mu + cfg.learning_rate * (mu_step - cfg.weight_decay * mu * sigma)  # PyBrain wDecay
     return new_mu, np.maximum(sigma + cfg.sigma_learning_rate * sigma_step, std_min)
+
+
+class PGPEStack(OptimizerStack):
+    """``PGPE`` repetitions (PyBrain's symmetric update) as a stack (``search.stacking``): ``mu``,
+    ``sigma`` and the floors ``(R, d)``, baselines and best returns ``(R,)``."""
+
+    def __init__(self, optimizers: list) -> None:
+        super().__init__(optimizers)
+        opts = self.optimizers
+        self.normals_shape = (self.config.n_pairs, opts[0].distribution.dim)
+        self.means = np.stack([o.distribution.mean for o in opts])
+        self.stds = np.stack([o.distribution.std for o in opts])
+        self.floors = np.stack([o.std_min for o in opts])
+        self.started = np.array([o.baseline is not None for o in opts])  # after the first update (b and m set)
+        self.baselines = np.array([0.0 if o.baseline is None else o.baseline for o in opts])
+        self.bests = np.array([-np.inf if o.best is None else o.best for o in opts])
+        self._eps: np.ndarray | None = None  # the last ask's eps (len(rows), n_pairs, d)
+
+    def _sample(self, rows, z: np.ndarray) -> np.ndarray:
+        mu = self.gather(self.means, rows)[:, None, :]
+        self._eps = eps = self.gather(self.stds, rows)[:, None, :] * z
+        return np.concatenate((mu + eps, mu - eps), axis=1)  # PGPE.ask's rows, each repetition's own
+
+    def _update(self, rows: list[int], positions, returns: np.ndarray):
+        sel, n = None if positions is None else rows, self.config.n_pairs
+        mus, sigmas, started = self.gather(self.means, sel), self.gather(self.stds, sel), self.gather(self.started, sel)
+        b = self.gather(self.baselines, sel)
+        tops = np.maximum.reduce(returns, axis=1)
+        best = np.where(started, np.maximum(self.gather(self.bests, sel), tops), tops)  # m, as tell's max(best, top)
+        average = mean((returns[:, :n] + returns[:, n:]) / 2, axis=1)  # mean of rbar
+        eps = self._eps if positions is None else self._eps[positions]
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            mu_steps, sigma_steps = _symmetric_steps(n, returns, best, b, eps, sigmas)
+            floors = self.gather(self.floors, sel)
+            new_mus, new_sigmas = _stepped(self.config, mus, sigmas, mu_steps, sigma_steps, floors)
+            new_baselines = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * average
+        if not started.all():  # PyBrain: the first update only sets the baseline
+            new_mus, new_sigmas = (np.where(started[:, None], new, old) for new, old in ((new_mus, mus), (new_sigmas, sigmas)))
+            new_baselines = np.where(started, new_baselines, average)
+        ok = self.finite_rows(returns, new_mus, new_sigmas, new_baselines)  # tell's nonfinite policy, _accept's check
+        kept = range(len(rows)) if ok.all() else np.flatnonzero(ok).tolist()
+        if positions is None and ok.all():
+            self.means, self.stds, self.baselines, self.bests = new_mus, new_sigmas, new_baselines, best
+            self.started = np.ones(self.size, dtype=bool)
+        else:
+            at = [rows[i] for i in kept]
+            self.means[at], self.stds[at], self.baselines[at] = new_mus[kept], new_sigmas[kept], new_baselines[kept]
+            self.bests[at], self.started[at] = best[kept], True
+        return ok, [rows[i] for i in kept]
+
+    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
+        mu, sigma = self.means[row], self.stds[row]
+        opt.distribution = DiagonalGaussian._trusted(mu.copy() if copy else mu, sigma.copy() if copy else sigma)
+        if told:
+            opt.baseline, opt.best = float(self.baselines[row]), float(self.bests[row])
+            opt.iteration += told
+            if not self.rules:
+                opt.evaluations += told * 2 * self.config.n_pairs  # what _told counts with the rules off
+
+    def _pending_back(self, opt, position: int) -> None:
+        opt._asked, opt._eps = self._asked[position].copy(), self._eps[position].copy()

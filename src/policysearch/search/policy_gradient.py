@@ -16,19 +16,16 @@ Gaussian (``DiagonalGaussian.fisher_diagonal``). Derivations and results:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
 
 from policysearch._fastmath import mean as fast_mean
-from policysearch._validation import all_finite, check_choice, check_positive
+from policysearch._validation import check_choice, check_positive
 from policysearch.search.base import (
     check_finite_state,
     check_nonfinite_policy,
     check_std_min,
     checked_tell,
-    checked_tells,
-    each_outcome,
     resolve_config,
     restore_progress,
     saved_state,
@@ -42,6 +39,7 @@ from policysearch.search.baselines import (
     normalize_returns,
 )
 from policysearch.search.gaussian import DiagonalGaussian, fisher_diagonal
+from policysearch.search.stacking import OptimizerStack
 from policysearch.search.stopping import StoppingConfig, StoppingRules
 
 STD_PARAMETERIZATIONS = ("std", "log")
@@ -143,36 +141,13 @@ class PolicyGradient(StoppingRules):
         self._told(returns)
 
     @staticmethod
-    def tell_many(optimizers: list, thetas: list, returns: list) -> list:
-        """``[opt.tell(t, r) ...]`` for optimizers of one config and dimension (a setting's
-        repetitions), bit for bit, with their updates computed as one batch: a repetition's
-        ``tell`` is ~100 us of numpy calls on 50 x 10 arrays. Returns each one's outcome: None,
-        or the exception its ``tell`` raised (its state then unchanged, as after that ``tell``)."""
-        outcomes, ready = checked_tells(optimizers, thetas, returns)
-        if not ready:
-            return outcomes
-        cfg, first = optimizers[0].config, optimizers[ready[0][0]].distribution
-        batched = _batchable(cfg, first.dim) and all(
-            optimizers[k].config == cfg and optimizers[k].distribution.dim == first.dim
-            and t.shape == ready[0][1].shape for k, t, _ in ready)
-        if not batched:
-            return each_outcome(outcomes, [(k, partial(optimizers[k].tell, t, r)) for k, t, r in ready])
-        means = np.stack([optimizers[k].distribution.mean for k, _, _ in ready])  # (R, d)
-        stds = np.stack([optimizers[k].distribution.std for k, _, _ in ready])
-        returns_ = np.stack([r for _, _, r in ready])  # (R, N)
-        new_means, new_stds, grads = _stacked_update(cfg, means, stds, np.stack([t for _, t, _ in ready]), returns_)
-        return each_outcome(outcomes, [(k, partial(optimizers[k]._accept, new_means[row].copy(), new_stds[row],
-                                                   grads[row].copy(), returns_[row]))
-                                       for row, (k, _, _) in enumerate(ready)])
-
-    @staticmethod
     def stacked(optimizers: list) -> "PolicyGradientStack | None":
         """A ``PolicyGradientStack`` of ``optimizers`` (the runner's lock-step fast path), or None where
-        their updates do not batch (configs or dimensions differ, samples pending, stopping rules on)."""
+        their updates do not batch (configs or dimensions differ, samples pending)."""
         first = optimizers[0]
         if len(optimizers) < 2 or not _batchable(first.config, first.distribution.dim) or any(
                 o.config != first.config or o.distribution.dim != first.distribution.dim or o._asked is not None
-                or o.stopping_enabled for o in optimizers):
+                for o in optimizers):
             return None
         return PolicyGradientStack(optimizers)
 
@@ -222,79 +197,45 @@ def _stacked_update(cfg: PolicyGradientConfig, means: np.ndarray, stds: np.ndarr
     return new_means, new_stds, grads
 
 
-class PolicyGradientStack:
-    """A setting's repetitions (``PolicyGradient.stacked``) with their means and stds held as ``(R, d)``
-    arrays while the runner advances them in lock-step (``experiments.jobs.advance``): ``ask`` and
-    ``tell`` give each optimizer's own numbers bit for bit, without each one's ~20 numpy calls and
-    checks an iteration. The optimizers are stale until ``release`` writes their state back.
-
-    ``rows`` index ``optimizers``. A row whose returns or new state are not finite is left as it
-    was (``tell`` says which): release it and let its own ``tell`` raise or apply its penalty."""
+class PolicyGradientStack(OptimizerStack):
+    """``PolicyGradient`` repetitions as a stack (``search.stacking``): means and stds ``(R, d)``."""
 
     def __init__(self, optimizers: list) -> None:
-        self.optimizers, self.config = list(optimizers), optimizers[0].config
+        super().__init__(optimizers)
+        self.normals_shape = (self.config.n_samples, self.optimizers[0].distribution.dim)
         self.means = np.stack([o.distribution.mean for o in self.optimizers])
         self.stds = np.stack([o.distribution.std for o in self.optimizers])
-        self.live = set(range(len(self.optimizers)))  # rows not released
-        self._told = [0] * len(self.optimizers)  # tells since the stack was made, and the last gradients
-        self._gradients: list = [None] * len(self.optimizers)
-        self._asked_at: dict[int, int] = {}  # row -> its place in the last ask's samples (len(rows), N, d)
-        self._asked: np.ndarray | None = None
-        self._pending: set[int] = set()  # rows asked and not yet told
+        self._gradients: list = [None] * self.size  # each row's last gradient
 
-    def ask(self, rows: list[int], rngs: list) -> np.ndarray:
-        """Each row's ``ask(rng)`` ``(N, d)``, as one ``(len(rows), N, d)`` array."""
-        n, d = self.config.n_samples, self.means.shape[1]
-        z = np.empty((len(rows), n, d))
-        for out, rng in zip(z, rngs):
-            rng.standard_normal(out=out)  # the draws of standard_normal((n, d)), in its order
-        self._asked_at = {row: i for i, row in enumerate(rows)}
-        every = len(rows) == self.means.shape[0]  # then rows is range(R): no gathers
-        means, stds = (self.means, self.stds) if every else (self.means[rows], self.stds[rows])
-        self._asked = means[:, None, :] + stds[:, None, :] * z
-        self._pending = set(rows)
-        return self._asked
+    def _sample(self, rows, z: np.ndarray) -> np.ndarray:
+        return self.gather(self.means, rows)[:, None, :] + self.gather(self.stds, rows)[:, None, :] * z  # DiagonalGaussian.sample
 
-    def tell(self, rows: list[int], returns: np.ndarray) -> list[bool]:
-        """Tell ``rows`` (asked by the last ``ask``) their returns ``(len(rows), N)``; True for each row
-        updated, False for one left as it was."""
-        positions = [self._asked_at[row] for row in rows]
-        every = positions == list(range(self.means.shape[0]))  # rows is range(R), all asked: no gathers
+    def _update(self, rows: list[int], positions, returns: np.ndarray):
+        every = positions is None
         thetas = self._asked if every else self._asked[positions]
-        means, stds = (self.means, self.stds) if every else (self.means[rows], self.stds[rows])
+        means, stds = self.gather(self.means, None if every else rows), self.gather(self.stds, None if every else rows)
         new_means, new_stds, grads = _stacked_update(self.config, means, stds, thetas, returns)
-        ok = np.ones(len(rows), dtype=bool)
-        if not (all_finite(returns) and all_finite(new_means) and all_finite(new_stds)):
-            ok = np.isfinite(returns).all(axis=1) & np.isfinite(new_means).all(axis=1) & np.isfinite(new_stds).all(axis=1)
+        ok = self.finite_rows(returns, new_means, new_stds)  # tell's nonfinite policy, _accept's check
         if every and ok.all():
-            self.means, self.stds = new_means, new_stds  # new arrays (or, a fixed std, the same values)
-            rows_updated, updated = rows, range(len(rows))
+            self.means, self.stds, kept = new_means, new_stds, range(len(rows))
         else:
-            updated = np.flatnonzero(ok).tolist()
-            rows_updated = [rows[i] for i in updated]
-            self.means[rows_updated], self.stds[rows_updated] = new_means[updated], new_stds[updated]
-        for i, row in zip(updated, rows_updated):
-            self._told[row] += 1
-            self._gradients[row] = grads[i]
-        self._pending.difference_update(rows_updated)
-        return ok.tolist()
+            kept = np.flatnonzero(ok).tolist()
+            self.means[[rows[i] for i in kept]], self.stds[[rows[i] for i in kept]] = new_means[kept], new_stds[kept]
+        for i in kept:
+            self._gradients[rows[i]] = grads[i]
+        return ok, [rows[i] for i in kept]
 
-    def release(self, rows=None) -> None:
-        """Write the state of ``rows`` (None: every live row) back to their optimizers and drop them
-        from the stack; a row asked and not told keeps its samples pending, as after its own ``ask``."""
-        n = self.config.n_samples
-        for row in sorted(self.live if rows is None else set(rows) & self.live):
-            opt = self.optimizers[row]
-            opt.distribution = DiagonalGaussian._trusted(self.means[row].copy(), self.stds[row].copy())
-            if self._told[row]:
-                opt.last_gradient = self._gradients[row].copy()
-                opt.iteration += self._told[row]
-                opt.evaluations += self._told[row] * n  # what _told counts with the rules off
-                self._told[row] = 0
-            if row in self._pending:
-                opt._asked = self._asked[self._asked_at[row]].copy()
-                self._pending.discard(row)
-            self.live.discard(row)
+    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
+        mean, std = self.means[row], self.stds[row]
+        opt.distribution = DiagonalGaussian._trusted(mean.copy() if copy else mean, std.copy() if copy else std)
+        if told:
+            opt.last_gradient = self._gradients[row].copy() if copy else self._gradients[row]
+            opt.iteration += told
+            if not self.rules:
+                opt.evaluations += told * self.config.n_samples  # what _told counts with the rules off
+
+    def _pending_back(self, opt, position: int) -> None:
+        opt._asked = self._asked[position].copy()
 
 
 def _scores(cfg: PolicyGradientConfig, diff: np.ndarray, std: np.ndarray) -> np.ndarray:
