@@ -9,7 +9,7 @@ import pytest
 
 from policysearch.experiments import Setting
 from policysearch.experiments.jobs import advance, new_job, task_for
-from policysearch.search import PGPE, PolicyGradient
+from policysearch.search import PGPE, XNES, PolicyGradient
 from policysearch.search.policy_gradient import PolicyGradientStack
 
 
@@ -58,6 +58,22 @@ PGPE_SETTINGS = (
 )
 
 
+def xnes(key, **options):
+    extra = {k: options.pop(k) for k in ("stop_below",) if k in options}
+    return Setting(key=key, task="sphere", task_options={"dim": 5}, optimizer="xnes", optimizer_options=options,
+                   initial_mean=1.0, initial_std=0.5, iterations=300, repetitions=4, **extra)
+
+
+XNES_SETTINGS = (
+    xnes("default"),
+    xnes("population", population_size=12, eta_sigma=0.3),
+    xnes("rules", stop_rules=True, tolfun=1e-6),  # the rules end the repetitions at different iterations
+    xnes("reach", stop_below=1e-3),
+    xnes("ipop", restarts="ipop"),  # not stacked: a restart changes the population
+    xnes("diverges", eta_mu=1e300),
+)
+
+
 def _state(job):
     opt = job.optimizer
     state = json.dumps(opt.state_dict(), sort_keys=True, default=lambda a: np.asarray(a).tobytes().hex())
@@ -86,6 +102,22 @@ def test_stacked_pgpe_repetitions_end_where_each_alone_ends_bit_for_bit():
     assert all(j.diverged_at >= 0 for j in together if j.setting_index == 6)
     assert PGPE.stacked([j.optimizer for j in together[:4]]) is not None
     assert PGPE.stacked([j.optimizer for j in together[20:24]]) is None  # update="normalized"
+
+
+def test_stacked_xnes_repetitions_end_where_each_alone_ends_bit_for_bit():
+    together, alone = _jobs(XNES_SETTINGS), _jobs(XNES_SETTINGS)
+    advance(together, XNES_SETTINGS, 5, on_divergence="stop")
+    advance(together, XNES_SETTINGS, 1000, on_divergence="stop")
+    for job in alone:
+        advance([job], XNES_SETTINGS, 1000, on_divergence="stop")
+    for a, b in zip(together, alone):
+        assert _state(a) == _state(b)
+    ruled, reached = [j for j in together if j.setting_index == 2], [j for j in together if j.setting_index == 3]
+    assert all(j.optimizer.stop() for j in ruled) and len({j.iteration for j in ruled}) > 1
+    assert all(j.reached_at >= 0 for j in reached) and len({j.reached_at for j in reached}) > 1
+    assert all(j.diverged_at >= 0 for j in together if j.setting_index == 5)
+    assert XNES.stacked([j.optimizer for j in together[:4]]) is not None
+    assert XNES.stacked([j.optimizer for j in together[16:20]]) is None  # restarts
 
 
 def test_stacked_repetitions_end_where_each_alone_ends_bit_for_bit():

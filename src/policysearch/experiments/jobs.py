@@ -248,8 +248,8 @@ def _tell_stack(stack, members: list, settings, rows: list, on_divergence: str, 
     sink = _sink(rows, recorded, members[0][1])
     if sink is not None:
         stack_rows = [row for row, *_ in members]
-        stds = stack.stds if stack_rows == list(range(stack.stds.shape[0])) else stack.stds[stack_rows]
         with np.errstate(over="ignore", invalid="ignore"):
+            stds = stack.marginal_stds(None if stack_rows == list(range(stack.size)) else stack_rows)
             stats = list(zip(mean(reported, axis=1).tolist(), tops, mean(stds, axis=1).tolist()))
     for i, (row, job, _, _) in enumerate(members):
         if i not in alone:

@@ -33,6 +33,7 @@ from policysearch.search.base import (
     saved_state,
 )
 from policysearch.search.shaping import rank_utilities
+from policysearch.search.stacking import OptimizerStack
 from policysearch.search.stopping import RestartConfig, StoppingRules, full_condition_exceeds
 
 
@@ -53,11 +54,11 @@ def _check_common(population_size, eta_mu, nonfinite, penalty) -> None:
 
 
 def _expm_symmetric(matrix: np.ndarray) -> np.ndarray:
-    """``expm`` of a symmetric ``(d, d)`` matrix via ``V diag(e^w) V^T``, re-symmetrised."""
-    matrix = 0.5 * (matrix + matrix.T)
+    """``expm`` of a symmetric ``(..., d, d)`` matrix via ``V diag(e^w) V^T``, re-symmetrised."""
+    matrix = 0.5 * (matrix + np.swapaxes(matrix, -1, -2))
     w, v = np.linalg.eigh(matrix)
-    out = (v * np.exp(w)) @ v.T
-    return 0.5 * (out + out.T)
+    out = (v * np.exp(w)[..., None, :]) @ np.swapaxes(v, -1, -2)
+    return 0.5 * (out + np.swapaxes(out, -1, -2))
 
 
 @dataclass(frozen=True)
@@ -168,6 +169,18 @@ class XNES(StoppingRules):
     def _condition_exceeds(self, limit: float, smallest: float, largest: float) -> bool:
         return full_condition_exceeds(self, limit, smallest, largest, lambda: self.B)  # cov = sigma^2 B B^T
 
+    @staticmethod
+    def stacked(optimizers: list) -> "XNESStack | None":
+        """An ``XNESStack`` of ``optimizers`` (the runner's lock-step fast path, ``search.stacking``), or
+        None (restarts, which change the population; configs, dimensions or populations that differ;
+        samples pending)."""
+        first = optimizers[0]
+        if len(optimizers) < 2 or first.config.restarts is not None or any(
+                o.config != first.config or o.dim != first.dim or o.population_size != first.population_size
+                or o._asked is not None for o in optimizers):
+            return None
+        return XNESStack(optimizers)
+
     def state_dict(self) -> dict:
         return saved_state(self, mean=self._mean, sigma=self.sigma, B=self.B, asked=self._asked, z=self._z,
                            initial_sigma=self._initial_spread[0], initial_B=self._initial_spread[1],
@@ -186,6 +199,65 @@ class XNES(StoppingRules):
         else:
             opt._initial_spread = (opt.sigma, opt.B.copy())
         return opt
+
+
+class XNESStack(OptimizerStack):
+    """``XNES`` repetitions as a stack (``search.stacking``): means ``(R, d)``, sigmas ``(R,)``, ``B (R, d, d)``;
+    each step of ``XNES.tell`` batched (stacked BLAS products, ``eigh`` and ``slogdet`` give each slice's own bits)."""
+
+    def __init__(self, optimizers: list) -> None:
+        super().__init__(optimizers)
+        opts = self.optimizers
+        self.normals_shape = (opts[0].population_size, opts[0].dim)
+        self.means, self.Bs = np.stack([o._mean for o in opts]), np.stack([o.B for o in opts])
+        self.sigmas = np.array([o.sigma for o in opts])
+        self._z: np.ndarray | None = None
+
+    def _sample(self, rows, z: np.ndarray) -> np.ndarray:
+        self._z = z  # XNES.ask: x_k = mu + sigma B z_k
+        sigmas, Bs = self.gather(self.sigmas, rows), self.gather(self.Bs, rows)
+        return self.gather(self.means, rows)[:, None, :] + (sigmas[:, None, None] * z) @ Bs.transpose(0, 2, 1)
+
+    def _update(self, rows: list[int], positions, returns: np.ndarray):
+        sel, opt = None if positions is None else rows, self.optimizers[0]
+        means, sigmas, Bs = self.gather(self.means, sel), self.gather(self.sigmas, sel), self.gather(self.Bs, sel)
+        z = self._z if positions is None else self._z[positions]
+        d, eye = means.shape[1], np.eye(means.shape[1])
+        u = rank_utilities(returns)  # (R, N)
+        g_delta = (u[:, None, :] @ z)[:, 0, :]
+        g_m = (z * u[:, :, None]).transpose(0, 2, 1) @ z - np.add.reduce(u, axis=1)[:, None, None] * eye
+        g_sigma = np.trace(g_m, axis1=1, axis2=2) / d
+        g_b = g_m - g_sigma[:, None, None] * eye
+        with np.errstate(over="ignore", invalid="ignore"):
+            new_means = means + (opt.config.eta_mu * sigmas)[:, None] * (Bs @ g_delta[:, :, None])[:, :, 0]
+            new_sigmas = sigmas * np.exp(0.5 * opt.eta_sigma * g_sigma)
+            new_Bs = Bs @ _expm_symmetric(0.5 * opt.eta_B * g_b)
+            sign, logdet = np.linalg.slogdet(new_Bs)
+            drift = (sign > 0) & (logdet != 0.0)
+            new_Bs = np.where(drift[:, None, None], new_Bs / np.exp(logdet / d)[:, None, None], new_Bs)
+        ok = self.finite_rows(returns, new_means, new_sigmas, new_Bs) & (sign > 0) & (new_sigmas > 0)
+        kept = range(len(rows)) if ok.all() else np.flatnonzero(ok).tolist()
+        if positions is None and ok.all():
+            self.means, self.sigmas, self.Bs = new_means, new_sigmas, new_Bs
+        else:
+            at = [rows[i] for i in kept]
+            self.means[at], self.sigmas[at], self.Bs[at] = new_means[kept], new_sigmas[kept], new_Bs[kept]
+        return ok, [rows[i] for i in kept]
+
+    def marginal_stds(self, rows) -> np.ndarray:
+        """``XNES.std`` of each row: ``sigma sqrt(diag B B^T)``."""
+        return self.gather(self.sigmas, rows)[:, None] * np.sqrt(np.add.reduce(self.gather(self.Bs, rows) ** 2, axis=2))
+
+    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
+        opt._mean = self.means[row].copy() if copy else self.means[row]
+        opt.sigma, opt.B = float(self.sigmas[row]), self.Bs[row].copy() if copy else self.Bs[row]
+        if told:
+            opt.iteration += told
+            if not self.rules:
+                opt.evaluations += told * opt.population_size  # what _told counts with the rules off
+
+    def _pending_back(self, opt, position: int) -> None:
+        opt._asked, opt._z = self._asked[position].copy(), self._z[position].copy()
 
 
 @dataclass(frozen=True)

@@ -384,6 +384,9 @@ class PGPEStack(OptimizerStack):
             self.bests[at], self.started[at] = best[kept], True
         return ok, [rows[i] for i in kept]
 
+    def marginal_stds(self, rows) -> np.ndarray:
+        return self.gather(self.stds, rows)
+
     def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
         mu, sigma = self.means[row], self.stds[row]
         opt.distribution = DiagonalGaussian._trusted(mu.copy() if copy else mu, sigma.copy() if copy else sigma)

@@ -225,6 +225,9 @@ class PolicyGradientStack(OptimizerStack):
             self._gradients[rows[i]] = grads[i]
         return ok, [rows[i] for i in kept]
 
+    def marginal_stds(self, rows) -> np.ndarray:
+        return self.gather(self.stds, rows)
+
     def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
         mean, std = self.means[row], self.stds[row]
         opt.distribution = DiagonalGaussian._trusted(mean.copy() if copy else mean, std.copy() if copy else std)

@@ -27,7 +27,8 @@ def draw_normals(rngs: list, shape: tuple) -> np.ndarray:
 class OptimizerStack:
     """The bookkeeping of every stack (module docstring). A subclass implements ``_sample(rows, z)``
     (the asked samples ``(len(rows), N, d)``; rows None: all, in order), ``normals_shape`` (the shape
-    of one row's draws), ``_update(rows, positions, returns)`` (``(ok (len(rows),) bool, updated rows)``:
+    of one row's draws), ``marginal_stds(rows)`` (each row's optimizer's ``std``, ``(len(rows), d)``; rows None:
+    all), ``_update(rows, positions, returns)`` (``(ok (len(rows),) bool, updated rows)``:
     its new state stored for the updated rows; positions None: every row, as asked) and
     ``_write_back(row, optimizer, told)`` (the row's state into its optimizer, ``told`` tells
     since the last write-back), and keeps the asked samples' companions for ``_pending_back``."""
