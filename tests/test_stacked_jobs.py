@@ -9,7 +9,7 @@ import pytest
 
 from policysearch.experiments import Setting
 from policysearch.experiments.jobs import advance, new_job, task_for
-from policysearch.search import PGPE, XNES, PolicyGradient
+from policysearch.search import PGPE, PIBB, XNES, PolicyGradient
 from policysearch.search.policy_gradient import PolicyGradientStack
 
 
@@ -74,6 +74,21 @@ XNES_SETTINGS = (
 )
 
 
+def pibb(key, **options):
+    extra = {k: options.pop(k) for k in ("stop_below",) if k in options}
+    return Setting(key=key, task="sphere", task_options={"dim": 5}, optimizer="pibb", optimizer_options=options,
+                   initial_mean=1.0, initial_std=0.5, iterations=200, repetitions=4, **extra)
+
+
+PIBB_SETTINGS = (
+    pibb("default"),
+    pibb("diagonal-floor", diagonal=True, std_min=1e-3, rho=0.8, eliteness=5.0),
+    pibb("rules", stop_rules=True, tolfun=1e-8),  # the rules end the repetitions at different iterations
+    pibb("reach", stop_below=1e-4),
+    pibb("cem", weighting="cem"),  # not stacked
+)
+
+
 def _state(job):
     opt = job.optimizer
     state = json.dumps(opt.state_dict(), sort_keys=True, default=lambda a: np.asarray(a).tobytes().hex())
@@ -118,6 +133,22 @@ def test_stacked_xnes_repetitions_end_where_each_alone_ends_bit_for_bit():
     assert all(j.diverged_at >= 0 for j in together if j.setting_index == 5)
     assert XNES.stacked([j.optimizer for j in together[:4]]) is not None
     assert XNES.stacked([j.optimizer for j in together[16:20]]) is None  # restarts
+
+
+def test_stacked_pibb_repetitions_end_where_each_alone_ends_bit_for_bit():
+    together, alone = _jobs(PIBB_SETTINGS), _jobs(PIBB_SETTINGS)
+    rows = advance(together, PIBB_SETTINGS, 5, on_divergence="stop")
+    rows += advance(together, PIBB_SETTINGS, 1000, on_divergence="stop")
+    rows_alone = [row for job in alone for row in advance([job], PIBB_SETTINGS, 1000, on_divergence="stop")]
+    assert sorted(rows) == sorted(rows_alone)
+    for a, b in zip(together, alone):
+        assert _state(a) == _state(b)
+        assert np.array_equal(a.optimizer.last_weights, b.optimizer.last_weights)
+    ruled, reached = [j for j in together if j.setting_index == 2], [j for j in together if j.setting_index == 3]
+    assert all(j.optimizer.stop() for j in ruled) and len({j.iteration for j in ruled}) > 1
+    assert all(j.reached_at >= 0 for j in reached) and len({j.reached_at for j in reached}) > 1
+    assert PIBB.stacked([j.optimizer for j in together[:4]]) is not None
+    assert PIBB.stacked([j.optimizer for j in together[16:20]]) is None  # CEM weights
 
 
 def test_stacked_repetitions_end_where_each_alone_ends_bit_for_bit():
@@ -203,3 +234,14 @@ def test_the_stack_is_refused_where_its_numbers_would_differ():
     pending = opts()
     pending[1].ask(np.random.default_rng(0))
     assert PolicyGradient.stacked(pending) is None
+
+
+def test_a_covariance_that_needs_jitter_leaves_the_pibb_stack_for_its_own_tell():
+    from policysearch.search.weighted import _factors_without_jitter
+
+    good = np.array([[2.0, 0.5], [0.5, 1.0]])
+    singular = np.array([[1.0, 1.0], [1.0, 1.0]]) - 1e-15 * np.eye(2)  # rounding left it indefinite
+    ok = np.ones(3, dtype=bool)
+    factors = _factors_without_jitter(np.stack([good, singular, 3.0 * good]), ok)
+    assert ok.tolist() == [True, False, True]
+    assert np.array_equal(factors[0], np.linalg.cholesky(good)) and np.array_equal(factors[2], np.linalg.cholesky(3 * good))
