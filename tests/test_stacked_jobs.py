@@ -2,6 +2,7 @@
 job what advancing it alone gives, bit for bit: samples, updates, best samples, stop rules,
 divergences, penalties, metric rows, and the state an interrupted iteration leaves."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 
 from policysearch.experiments import Setting
 from policysearch.experiments.jobs import advance, new_job, task_for
-from policysearch.search import PGPE, PIBB, XNES, PolicyGradient
+from policysearch.search import PGPE, PIBB, PolicyGradient
 from policysearch.search.policy_gradient import PolicyGradientStack
 
 
@@ -119,20 +120,23 @@ def test_stacked_pgpe_repetitions_end_where_each_alone_ends_bit_for_bit():
     assert PGPE.stacked([j.optimizer for j in together[20:24]]) is None  # update="normalized"
 
 
-def test_stacked_xnes_repetitions_end_where_each_alone_ends_bit_for_bit():
-    together, alone = _jobs(XNES_SETTINGS), _jobs(XNES_SETTINGS)
-    advance(together, XNES_SETTINGS, 5, on_divergence="stop")
-    advance(together, XNES_SETTINGS, 1000, on_divergence="stop")
-    for job in alone:
-        advance([job], XNES_SETTINGS, 1000, on_divergence="stop")
+@pytest.mark.parametrize("optimizer", ["xnes", "snes"])
+def test_stacked_nes_repetitions_end_where_each_alone_ends_bit_for_bit(optimizer):
+    settings = tuple(dataclasses.replace(s, optimizer=optimizer) for s in XNES_SETTINGS)
+    together, alone = _jobs(settings), _jobs(settings)
+    rows = advance(together, settings, 5, on_divergence="stop")
+    rows += advance(together, settings, 1000, on_divergence="stop")
+    rows_alone = [row for job in alone for row in advance([job], settings, 1000, on_divergence="stop")]
+    assert sorted(rows) == sorted(rows_alone)
     for a, b in zip(together, alone):
         assert _state(a) == _state(b)
     ruled, reached = [j for j in together if j.setting_index == 2], [j for j in together if j.setting_index == 3]
     assert all(j.optimizer.stop() for j in ruled) and len({j.iteration for j in ruled}) > 1
     assert all(j.reached_at >= 0 for j in reached) and len({j.reached_at for j in reached}) > 1
     assert all(j.diverged_at >= 0 for j in together if j.setting_index == 5)
-    assert XNES.stacked([j.optimizer for j in together[:4]]) is not None
-    assert XNES.stacked([j.optimizer for j in together[16:20]]) is None  # restarts
+    cls = type(together[0].optimizer)
+    assert cls.stacked([j.optimizer for j in together[:4]]) is not None
+    assert cls.stacked([j.optimizer for j in together[16:20]]) is None  # restarts
 
 
 def test_stacked_pibb_repetitions_end_where_each_alone_ends_bit_for_bit():

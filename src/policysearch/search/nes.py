@@ -174,12 +174,7 @@ class XNES(StoppingRules):
         """An ``XNESStack`` of ``optimizers`` (the runner's lock-step fast path, ``search.stacking``), or
         None (restarts, which change the population; configs, dimensions or populations that differ;
         samples pending)."""
-        first = optimizers[0]
-        if len(optimizers) < 2 or first.config.restarts is not None or any(
-                o.config != first.config or o.dim != first.dim or o.population_size != first.population_size
-                or o._asked is not None for o in optimizers):
-            return None
-        return XNESStack(optimizers)
+        return XNESStack(optimizers) if _stackable(optimizers) else None
 
     def state_dict(self) -> dict:
         return saved_state(self, mean=self._mean, sigma=self.sigma, B=self.B, asked=self._asked, z=self._z,
@@ -199,6 +194,15 @@ class XNES(StoppingRules):
         else:
             opt._initial_spread = (opt.sigma, opt.B.copy())
         return opt
+
+
+def _stackable(optimizers: list) -> bool:
+    """Can NES ``optimizers`` be stacked: at least two, of one config, dimension and population, none with
+    samples pending, and no restarts (a restart changes the population)?"""
+    first = optimizers[0]
+    return len(optimizers) >= 2 and first.config.restarts is None and not any(
+        o.config != first.config or o.dim != first.dim or o.population_size != first.population_size
+        or o._asked is not None for o in optimizers)
 
 
 class XNESStack(OptimizerStack):
@@ -340,6 +344,11 @@ class SNES(StoppingRules):
     def _reset_spread(self) -> None:
         self._std = self._initial_std.copy()
 
+    @staticmethod
+    def stacked(optimizers: list) -> "SNESStack | None":
+        """An ``SNESStack`` of ``optimizers`` (``search.stacking``), or None (as ``XNES.stacked``)."""
+        return SNESStack(optimizers) if _stackable(optimizers) else None
+
     def state_dict(self) -> dict:
         return saved_state(self, mean=self._mean, std=self._std, asked=self._asked, z=self._z,
                            initial_std=self._initial_std, **self._restart_state(), **self._stopping_state())
@@ -352,3 +361,49 @@ class SNES(StoppingRules):
         if opt._restore_restart(state):
             opt._initial_std = np.array(state["initial_std"], dtype=float)
         return opt
+
+
+class SNESStack(OptimizerStack):
+    """``SNES`` repetitions as a stack (``search.stacking``): means and stds ``(R, d)``."""
+
+    def __init__(self, optimizers: list) -> None:
+        super().__init__(optimizers)
+        opts = self.optimizers
+        self.normals_shape = (opts[0].population_size, opts[0].dim)
+        self.means, self.stds = np.stack([o._mean for o in opts]), np.stack([o._std for o in opts])
+        self._z: np.ndarray | None = None
+
+    def _sample(self, rows, z: np.ndarray) -> np.ndarray:
+        self._z = z  # SNES.ask: x_k = mu + sigma * z_k
+        return self.gather(self.means, rows)[:, None, :] + self.gather(self.stds, rows)[:, None, :] * z
+
+    def marginal_stds(self, rows) -> np.ndarray:
+        return self.gather(self.stds, rows)
+
+    def _update(self, rows: list[int], positions, returns: np.ndarray):
+        sel, opt = None if positions is None else rows, self.optimizers[0]
+        means, stds = self.gather(self.means, sel), self.gather(self.stds, sel)
+        z = self._z if positions is None else self._z[positions]
+        u = rank_utilities(returns)[:, None, :]  # (R, 1, N)
+        with np.errstate(over="ignore", invalid="ignore"):
+            new_means = means + opt.config.eta_mu * stds * (u @ z)[:, 0, :]
+            new_stds = stds * np.exp(0.5 * opt.eta_sigma * (u @ (z**2 - 1.0))[:, 0, :])
+        ok = self.finite_rows(returns, new_means, new_stds) & (new_stds > 0).all(axis=1)
+        kept = range(len(rows)) if ok.all() else np.flatnonzero(ok).tolist()
+        if positions is None and ok.all():
+            self.means, self.stds = new_means, new_stds
+        else:
+            at = [rows[i] for i in kept]
+            self.means[at], self.stds[at] = new_means[kept], new_stds[kept]
+        return ok, [rows[i] for i in kept]
+
+    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
+        opt._mean = self.means[row].copy() if copy else self.means[row]
+        opt._std = self.stds[row].copy() if copy else self.stds[row]
+        if told:
+            opt.iteration += told
+            if not self.rules:
+                opt.evaluations += told * opt.population_size  # what _told counts with the rules off
+
+    def _pending_back(self, opt, position: int) -> None:
+        opt._asked, opt._z = self._asked[position].copy(), self._z[position].copy()
