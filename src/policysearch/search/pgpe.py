@@ -320,10 +320,11 @@ def _symmetric_steps(n: int, returns: np.ndarray, m: np.ndarray, b: np.ndarray, 
     plus, minus = returns[:, :n], returns[:, n:]
     denom = 2 * m[:, None] - plus - minus  # >= |r+ - r-| because m >= r+, r-
     ok = (plus != minus) & (denom > 0)
-    fakt = np.clip(np.divide(plus - minus, denom, out=np.zeros(plus.shape), where=ok), -1.0, 1.0)
+    # np.clip's numbers (NaN and -0.0 kept) without its wrapper, ~5 us of a ~50 us update
+    fakt = np.minimum(np.maximum(np.divide(plus - minus, denom, out=np.zeros(plus.shape), where=ok), -1.0), 1.0)
     spread = m - b  # >= 0: b is an average of returns <= m
     c = (plus + minus) / 2 - b[:, None]
-    c = np.divide(c, spread[:, None], out=np.zeros(c.shape), where=np.broadcast_to((spread > 0)[:, None], c.shape))
+    c = np.divide(c, spread[:, None], out=np.zeros(c.shape), where=(spread > 0)[:, None])  # where= broadcasts
     c = np.where(c > 0, np.minimum(c, 1.0), 0.0)  # sigma follows only improvements (PyBrain)
     mu_step = mean(fakt[:, :, None] * eps, axis=1)
     sigma_step = mean(c[:, :, None] * (eps**2 - sigma[:, None, :] ** 2) / sigma[:, None, :], axis=1)
