@@ -2,20 +2,22 @@
 
 The preset's work: 20 ball-throw settings x 10 repetitions x 5,000 rollouts, and a function table of
 7 algorithms x 4 functions x d in {2, 10, 30} (Rosenbrock from d = 2) x 10 seeds, each run until its
-best sample has f < 1e-10 or 2000 d evaluations are used. Here every setting runs its repetition 0
-and every cell its seed 0 to the end, one job at a time as the runner advances it (``jobs.advance``:
-ask, seeds, evaluate, tell, the metric row), timed in CPU seconds of this process (``process_time``:
-on a shared machine, wall time counts the other processes too; best of ``--repeats``); the setting's or cell's
-cost is that times its repetitions or seeds. Cells stop at different evaluations for other seeds,
-so the table's share is an estimate from seed 0.
+best sample has f < 1e-10 or 2000 d evaluations are used. Here every setting's repetitions (every
+cell's seeds) run together to the end, as the runner advances them (``jobs.advance``: ask, seeds,
+one evaluation per iteration for all of them, tell, the metric rows; stacked where the optimizer
+offers it), timed in CPU seconds of this process (``process_time``: on a shared machine, wall time
+counts the other processes too; best of ``--repeats``).
 
-The floor is the same evaluations without any optimizer: the batches the job evaluated, replayed
-through ``evaluate_seeded`` one per iteration as the job asked them ("floor"), and all of them as
-one batch ("1 batch", the raw vectorised cost). ``x floor`` = cost / floor is what the optimizers and
-the loop add; "loop ms/it" is the runner's loop alone (seeds, evaluation, metric rows) around an
-optimizer that asks a fixed batch and learns nothing, so ms/iteration minus it is the optimizer's own cost. The total on W workers is the sum / W (perfectly balanced ``--backend processes
---workers W``; without the report, and the runner's batching of jobs that share a task makes the
-evaluations a little cheaper than one job at a time).
+The floor is the same evaluations without any optimizer: the batches the runner evaluated (an
+iteration's samples of every repetition together), replayed through ``evaluate_seeded`` one per
+iteration ("floor"), and all of them as one batch ("1 batch", the raw vectorised cost). ``x floor`` =
+cost / floor is what the optimizers and the loop add: on these cheap tasks (a ball throw costs
+~2 us, a test function less) the optimizers' own arithmetic is most of the work, which no
+runner can take away. "loop ms/it" is the runner's loop alone (seeds, evaluation, metric rows)
+around optimizers that ask a fixed batch and learn nothing, so ms/job-iteration minus it is the
+optimizer's own cost. The total on W workers is the sum / W (perfectly balanced ``--backend
+processes --workers W``, without the report; the runner evaluates the settings that share a
+task in one batch, a little cheaper than a setting at a time).
 
     python benchmarks/bench_optimizers_preset.py [--workers 2] [--repeats 1] [--only main|table]
 """
@@ -32,9 +34,9 @@ import numpy as np
 from _common import cpu_model  # noqa: E402  (run as a script from the repo root)
 
 
-def run_job(settings, index: int, repetition: int, repeats: int, on_divergence: str = "stop"):
-    """(best seconds, rollouts, iterations, batches) of one job of ``settings[index]`` run to its end;
-    ``batches``: the ``(task, thetas, seeds)`` it evaluated, one per iteration."""
+def run_setting(settings, index: int, repeats: int, on_divergence: str = "stop"):
+    """(best seconds, rollouts, job-iterations, batches) of every repetition of ``settings[index]``
+    run to its end together; ``batches``: the ``(task, thetas, seeds)`` evaluated, one per iteration."""
     from policysearch.experiments.jobs import advance, new_job
     from policysearch.tasks.base import evaluate_seeded
 
@@ -47,12 +49,12 @@ def run_job(settings, index: int, repetition: int, repeats: int, on_divergence: 
                 recorded.append((task, thetas, seeds))
             return evaluate_seeded(task, thetas, seeds)
 
-        job = new_job(settings, index, repetition)
+        jobs = [new_job(settings, index, r) for r in range(settings[index].repetitions)]
         start = time.process_time()
-        advance([job], settings, 10**7, evaluate, on_divergence)
+        advance(jobs, settings, 10**7, evaluate, on_divergence)
         best = min(best, time.process_time() - start)
         batches = batches or recorded
-    return best, job.episodes, job.iteration, batches
+    return best, sum(j.episodes for j in jobs), sum(j.iteration for j in jobs), batches
 
 
 class _FreeOptimizer:
@@ -70,18 +72,21 @@ class _FreeOptimizer:
 
 
 def loop_seconds(settings, index: int, batches, iterations: int, repeats: int) -> float:
-    """CPU seconds of ``iterations`` iterations of the runner's loop (``jobs.advance``: seeds, evaluation,
-    metric rows) around ``_FreeOptimizer`` with the job's first batch, best of ``repeats``."""
+    """CPU seconds of the runner's loop (``jobs.advance``: seeds, evaluation, metric rows) around a
+    ``_FreeOptimizer`` per repetition, each asking its share of the first batch, for ``iterations``
+    job-iterations in all; best of ``repeats``."""
     from policysearch.experiments.jobs import advance, new_job
 
     if not batches:
         return 0.0
-    best = np.inf
+    n_jobs, best = settings[index].repetitions, np.inf
+    share = max(batches[0][1].shape[0] // n_jobs, 1)
     for _ in range(repeats):
-        job = new_job(settings, index, 0)
-        job.optimizer = _FreeOptimizer(batches[0][1])
+        jobs = [new_job(settings, index, r) for r in range(n_jobs)]
+        for job in jobs:
+            job.optimizer = _FreeOptimizer(batches[0][1][:share])
         start = time.process_time()
-        advance([job], settings, iterations, on_divergence="stop")
+        advance(jobs, settings, max(iterations // n_jobs, 1), on_divergence="stop")
         best = min(best, time.process_time() - start)
     return best
 
@@ -125,7 +130,8 @@ def main() -> None:
     config = check_settings(load_preset("optimizers"))
     settings = run_settings(config)
     n_main = len(config.settings)
-    print("| setting / cell | batch | iterations | rollouts | ms/iteration | loop ms/it | x floor | x 1 batch | preset s | share |")
+    print("| setting / cell | batch | job-iterations | rollouts | ms/job-iteration | loop ms/it | x floor | x 1 batch | "
+          "preset s | share |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     rows, totals, by_optimizer = [], {"main": [0.0] * 4, "table": [0.0] * 4}, {}
     for index, setting in enumerate(settings):
@@ -133,10 +139,10 @@ def main() -> None:
         if args.only not in (None, part):
             continue
         task_for(setting)
-        seconds, rollouts, iterations, batches = run_job(settings, index, 0, args.repeats, config.on_divergence)
+        seconds, rollouts, iterations, batches = run_setting(settings, index, args.repeats, config.on_divergence)
         floor, one_batch = floor_seconds(batches, max(args.repeats, 3))
         loop = loop_seconds(settings, index, batches, iterations, args.repeats)
-        scale = setting.repetitions  # seeds of a table cell
+        scale = 1  # every repetition (seed) ran
         rows.append((setting.display_label if part == "table" else setting.key, rollouts / max(iterations, 1),
                      iterations, rollouts, seconds, loop, floor, one_batch, seconds * scale))
         for k, value in enumerate((seconds, floor, one_batch, loop)):
