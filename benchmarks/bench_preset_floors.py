@@ -75,7 +75,7 @@ class _Timed:
         return episodes
 
 
-def measure(settings, n_iterations: int, batch: int, repeats: int = 3) -> dict:
+def measure(settings, n_iterations: int, batch: int, repeats: int = 3, repetitions: int | None = None) -> dict:
     """Loop, task and floor seconds per rollout of the first ``n_iterations`` iterations of every
     repetition of ``settings``, advanced in lock-step as the local runner does (one evaluation
     call per task and iteration for all of them), and their rollout budget."""
@@ -92,7 +92,8 @@ def measure(settings, n_iterations: int, batch: int, repeats: int = 3) -> dict:
     for task, _ in timed.values():  # compile and warm (the cart-pole kernel) before any timing
         if callable(getattr(task, "evaluate", None)):
             evaluate_seeded(task, np.zeros((2, task.dim)), np.arange(2, dtype=np.uint64))
-    work = [jobs.new_job(settings, i, r) for i, s in enumerate(settings) for r in range(s.repetitions)]
+    work = [jobs.new_job(settings, i, r) for i, s in enumerate(settings)
+            for r in range(min(s.repetitions, repetitions or s.repetitions))]
     start = time.perf_counter()  # advance with the timed wrappers as the tasks
     jobs.advance(work, settings, n_iterations, lambda t, th, sd: t.timed_evaluate(th, sd), "stop",
                  {i: timed[jobs.task_key(s)][1] for i, s in enumerate(settings)})
@@ -121,9 +122,13 @@ def measure(settings, n_iterations: int, batch: int, repeats: int = 3) -> dict:
 
 def _replay_floor(task, policies, batch: int, repeats: int) -> float:
     """Seconds per episode of ``task.run`` with the last recorded policy at ``batch`` episodes a call."""
-    policy, _ = policies[-1]
+    policy, n = policies[-1]
     rng = np.random.default_rng(0)
-    task.run(policy, batch, rng)
+    try:
+        task.run(policy, batch, rng)
+    except ValueError:  # a policy drawn for its n episodes (SDE's exploration matrices): replayed at that size
+        batch = n
+        task.run(policy, batch, rng)
     return min(_seconds(lambda: task.run(policy, batch, rng)) for _ in range(repeats)) / batch
 
 
@@ -133,7 +138,7 @@ def _seconds(fn) -> float:
     return time.perf_counter() - start
 
 
-def preset_table(name: str, n_iterations: int, batch: int, workers: int) -> list[str]:
+def preset_table(name: str, n_iterations: int, batch: int, workers: int, repetitions: int | None = None) -> list[str]:
     from policysearch.experiments import load_preset
 
     config = load_preset(name)
@@ -148,8 +153,8 @@ def preset_table(name: str, n_iterations: int, batch: int, workers: int) -> list
                 f"{1e6 * m['task']:.1f} | {1e6 * m['floor']:.2f} | {m['loop'] / m['floor']:.1f}x | {share:.0%} |")
 
     for s in config.settings:
-        lines.append(row(s.key, measure([s], n_iterations, batch)))
-    total = measure(config.settings, n_iterations, batch)
+        lines.append(row(s.key, measure([s], n_iterations, batch, repetitions=repetitions)))
+    total = measure(config.settings, n_iterations, batch, repetitions=repetitions)
     lines.append(row("**all, lock-step**", total))
     loop, floor = total["loop"] * total["rollouts"], total["floor"] * total["rollouts"]
     lines += ["", f"**{name}**: {total['rollouts']:,.0f} rollouts; loop {loop:.1f} core-s, floor {floor:.2f} core-s: "
@@ -165,6 +170,8 @@ def main(argv=None) -> int:
     parser.add_argument("--iterations", type=int, default=10, help="iterations timed per setting (default 10)")
     parser.add_argument("--batch", type=int, default=1000, help="rows per call of the floor's evaluations (default 1000)")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--repetitions", type=int, default=None,
+                        help="time at most this many repetitions per setting (default: all); the budget counts all")
     args = parser.parse_args(argv)
     from policysearch.experiments.backends import pin_blas_threads
 
@@ -172,7 +179,7 @@ def main(argv=None) -> int:
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores; Python {sys.version.split()[0]}, numpy {np.__version__}; "
           "one BLAS thread, as the runner's loop\n")
     for name in args.preset or ["hw5", "pole-balancing"]:
-        print("\n".join(preset_table(name, args.iterations, args.batch, args.workers)))
+        print("\n".join(preset_table(name, args.iterations, args.batch, args.workers, args.repetitions)))
     return 0
 
 

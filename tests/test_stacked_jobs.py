@@ -10,7 +10,7 @@ import pytest
 
 from policysearch.experiments import Setting
 from policysearch.experiments.jobs import advance, new_job, task_for
-from policysearch.search import PGPE, PIBB, PolicyGradient
+from policysearch.search import PGPE, PIBB, PolicyGradient, PoWER
 from policysearch.search.policy_gradient import PolicyGradientStack
 
 
@@ -155,6 +155,38 @@ def test_stacked_pibb_repetitions_end_where_each_alone_ends_bit_for_bit():
     assert PIBB.stacked([j.optimizer for j in together[16:20]]) is None  # CEM weights
 
 
+POWER_SETTINGS = (
+    Setting(key="power", task="ball-throw", optimizer="power", initial_mean=0.5, initial_std=5.0, iterations=60,
+            repetitions=4),
+    Setting(key="power-batch", task="sphere", task_options={"dim": 3}, optimizer="power",
+            optimizer_options={"n_samples": 3, "n_best": 5, "beta": 3.0}, initial_mean=1.0, initial_std=0.5,
+            iterations=80, repetitions=4, stop_below=0.05),
+    # the stopping rules read each repetition's state every generation (here their evaluation limit ends them)
+    Setting(key="power-rules", task="sphere", task_options={"dim": 3}, optimizer="power",
+            optimizer_options={"beta": 3.0, "stop_rules": True, "max_evaluations": 150}, initial_mean=1.0,
+            initial_std=0.1, iterations=400, repetitions=4),
+)
+
+
+def test_stacked_power_repetitions_end_where_each_alone_ends_bit_for_bit():
+    together, alone = _jobs(POWER_SETTINGS), _jobs(POWER_SETTINGS)
+    rows = []
+    for _ in range(6):  # rounds of a few iterations: the memories fill, then the stacks take over
+        rows += advance(together, POWER_SETTINGS, 4, on_divergence="stop")
+    rows += advance(together, POWER_SETTINGS, 1000, on_divergence="stop")
+    rows_alone = [row for job in alone for row in advance([job], POWER_SETTINGS, 1000, on_divergence="stop")]
+    assert sorted(rows) == sorted(rows_alone)
+    for a, b in zip(together, alone):
+        assert _state(a) == _state(b)
+        assert np.array_equal(a.optimizer.last_weights, b.optimizer.last_weights)
+    reached, ruled = [j for j in together if j.setting_index == 1], [j for j in together if j.setting_index == 2]
+    assert all(j.reached_at >= 0 for j in reached) and len({j.reached_at for j in reached}) > 1
+    assert all(j.optimizer.stop() == {"maxfevals": 150} and j.iteration == 150 for j in ruled)
+    fresh = _jobs(POWER_SETTINGS[:1])
+    assert PoWER.stacked([j.optimizer for j in fresh]) is None  # memories still empty
+    assert PoWER.stacked([j.optimizer for j in together[:4]]) is not None
+
+
 def test_stacked_repetitions_end_where_each_alone_ends_bit_for_bit():
     together, alone = _jobs(SETTINGS), _jobs(SETTINGS)
     rows = advance(together, SETTINGS, 7, on_divergence="stop")  # two calls: the stacks are released and remade
@@ -241,7 +273,7 @@ def test_the_stack_is_refused_where_its_numbers_would_differ():
 
 
 def test_a_covariance_that_needs_jitter_leaves_the_pibb_stack_for_its_own_tell():
-    from policysearch.search.weighted import _factors_without_jitter
+    from policysearch.search.weighted_stacks import _factors_without_jitter
 
     good = np.array([[2.0, 0.5], [0.5, 1.0]])
     singular = np.array([[1.0, 1.0], [1.0, 1.0]]) - 1e-15 * np.eye(2)  # rounding left it indefinite

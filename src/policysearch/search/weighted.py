@@ -32,7 +32,7 @@ from policysearch.search.base import (
     saved_state,
 )
 from policysearch.search.gaussian import FullGaussian, weighted_ml
-from policysearch.search.stacking import OptimizerStack
+from policysearch.search.weighted_stacks import PIBBStack, PoWERStack
 from policysearch.search.stopping import StoppingConfig, StoppingRules, full_condition_exceeds
 
 WEIGHTINGS = ("exponential", "cem")
@@ -224,6 +224,18 @@ class PoWER(WeightedMLSearch):
         mean = theta + weights @ (self.memory_thetas - theta)
         return mean, self._constant_cov()
 
+    @staticmethod
+    def stacked(optimizers: list) -> "PoWERStack | None":
+        """A ``PoWERStack`` of ``optimizers`` (the runner's lock-step fast path, ``search.stacking``) once
+        their memories are full (``n_best`` rollouts, a size that then stays), or None (memories still
+        growing, beta_from_std, configs or dimensions that differ, samples pending)."""
+        first = optimizers[0]
+        if len(optimizers) < 2 or first.config.beta_from_std or any(
+                o.config != first.config or o.distribution.dim != first.distribution.dim or o._asked is not None
+                or o.memory_returns.shape[0] != o.config.n_best for o in optimizers):
+            return None
+        return PoWERStack(optimizers)
+
     def state_dict(self) -> dict:
         state = super().state_dict()
         state.update(memory_thetas=self.memory_thetas.copy(), memory_returns=self.memory_returns.copy())
@@ -315,98 +327,3 @@ class PIBB(WeightedMLSearch):
         if cfg.std_min is not None:  # raising diagonal entries adds a PSD matrix: Sigma stays PD
             np.fill_diagonal(cov, np.maximum(np.diag(cov), cfg.std_min**2))
         return mean, cov
-
-
-class PIBBStack(OptimizerStack):
-    """``PIBB`` repetitions (exponential weighting) as a stack (``search.stacking``): means ``(R, d)``
-    and Cholesky factors ``(R, d, d)``; each step of ``PIBB.tell`` batched. A covariance whose
-    factorisation needs jitter (or fails) leaves its row to its own ``tell``."""
-
-    def __init__(self, optimizers: list) -> None:
-        super().__init__(optimizers)
-        opts = self.optimizers
-        self.normals_shape = (self.config.n_samples, opts[0].distribution.dim)
-        self.means = np.stack([o.distribution.mean for o in opts])
-        self.factors = np.stack([o.distribution.cholesky for o in opts])
-        self._weights: list = [None] * self.size
-
-    def _sample(self, rows, z: np.ndarray) -> np.ndarray:
-        return self.gather(self.means, rows)[:, None, :] + z @ self.gather(self.factors, rows).transpose(0, 2, 1)
-
-    def marginal_stds(self, rows) -> np.ndarray:
-        return np.sqrt(np.add.reduce(self.gather(self.factors, rows) ** 2, axis=2))  # FullGaussian.std
-
-    def _update(self, rows: list[int], positions, returns: np.ndarray):
-        cfg, sel = self.config, None if positions is None else rows
-        means, factors = self.gather(self.means, sel), self.gather(self.factors, sel)
-        thetas = self._asked if positions is None else self._asked[positions]
-        eye, diagonal = np.eye(means.shape[1]), np.arange(means.shape[1])
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            weights = _exponential_pibb_weights(returns, cfg.eliteness)
-            new_means = (weights[:, None, :] @ thetas)[:, 0, :]
-            total = np.add.reduce(weights, axis=1)  # weighted_ml, around the old mean
-            w = weights / total[:, None]
-            diff = thetas - means[:, None, :]
-            sample_cov = (w[:, :, None] * diff).transpose(0, 2, 1) @ diff
-            if cfg.diagonal:
-                sample_cov, kept_diagonal = np.zeros_like(sample_cov), sample_cov[:, diagonal, diagonal]
-                sample_cov[:, diagonal, diagonal] = kept_diagonal
-            regularization = cfg.regularization * mean(self.marginal_stds(sel) ** 2, axis=1)  # _regularization
-            sample_cov = 0.5 * (sample_cov + sample_cov.transpose(0, 2, 1)) + regularization[:, None, None] * eye
-            cov = (1.0 - cfg.rho) * (factors @ factors.transpose(0, 2, 1)) + cfg.rho * sample_cov
-            if cfg.std_min is not None:
-                cov[:, diagonal, diagonal] = np.maximum(cov[:, diagonal, diagonal], cfg.std_min**2)
-            symmetric = 0.5 * (cov + cov.transpose(0, 2, 1))  # _cholesky's
-        ok = (self.finite_rows(returns, new_means, cov, symmetric, weights) & np.isfinite(total) & (total > 0)
-              & (weights >= 0).all(axis=1))
-        new_factors = _factors_without_jitter(symmetric, ok)
-        kept = range(len(rows)) if ok.all() else np.flatnonzero(ok).tolist()
-        if positions is None and ok.all():
-            self.means, self.factors = new_means, new_factors
-        else:
-            at = [rows[i] for i in kept]
-            self.means[at], self.factors[at] = new_means[kept], new_factors[kept]
-        for i in kept:
-            self._weights[rows[i]] = weights[i]
-        return ok, [rows[i] for i in kept]
-
-    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
-        mean_, factor = self.means[row], self.factors[row]
-        opt.distribution = FullGaussian._trusted(mean_.copy() if copy else mean_, factor.copy() if copy else factor)
-        if told:
-            opt.last_weights = self._weights[row].copy() if copy else self._weights[row]
-            opt.iteration += told
-            if not self.rules:
-                opt.evaluations += told * self.config.n_samples  # what _told counts with the rules off
-
-    def _pending_back(self, opt, position: int) -> None:
-        opt._asked = self._asked[position].copy()
-
-
-def _exponential_pibb_weights(returns: np.ndarray, eliteness: float) -> np.ndarray:
-    """``PIBB.weights`` (exponential) of ``R`` batches of returns ``(R, N)`` at once, row by row the same numbers."""
-    top = np.maximum.reduce(np.abs(returns), axis=1)[:, None]
-    scaled = np.where(top > 0, returns / top, returns)
-    highest = np.maximum.reduce(scaled, axis=1)[:, None]
-    span = highest - np.minimum.reduce(scaled, axis=1)[:, None]
-    weights = np.where(span == 0.0, 1.0, np.exp(-eliteness * (highest - scaled) / span))
-    return weights / np.add.reduce(weights, axis=1)[:, None]
-
-
-def _factors_without_jitter(symmetric: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """Cholesky factors ``(R, d, d)`` of the symmetrised covariances (``_cholesky`` without its jitter);
-    a row that needs jitter (or is not ``ok``) gets ``ok[row] = False``, in place, and zeros."""
-    try:
-        return np.linalg.cholesky(symmetric + 0.0) if ok.all() else _rowwise_factors(symmetric, ok)
-    except np.linalg.LinAlgError:
-        return _rowwise_factors(symmetric, ok)
-
-
-def _rowwise_factors(symmetric: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    factors = np.zeros_like(symmetric)
-    for i in np.flatnonzero(ok).tolist():
-        try:
-            factors[i] = np.linalg.cholesky(symmetric[i] + 0.0)
-        except np.linalg.LinAlgError:
-            ok[i] = False
-    return factors
