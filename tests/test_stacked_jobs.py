@@ -59,10 +59,15 @@ PGPE_SETTINGS = (
 )
 
 
-def xnes(key, **options):
-    extra = {k: options.pop(k) for k in ("stop_below",) if k in options}
-    return Setting(key=key, task="sphere", task_options={"dim": 5}, optimizer="xnes", optimizer_options=options,
-                   initial_mean=1.0, initial_std=0.5, iterations=300, repetitions=4, **extra)
+def on_sphere(optimizer, iterations):
+    """A maker of settings of ``optimizer`` on the sphere d = 5, ``key, **options`` (``stop_below`` among them)."""
+    def setting(key, stop_below=None, **options):
+        return Setting(key=key, task="sphere", task_options={"dim": 5}, optimizer=optimizer, optimizer_options=options,
+                       initial_mean=1.0, initial_std=0.5, iterations=iterations, repetitions=4, stop_below=stop_below)
+    return setting
+
+
+xnes, pibb = on_sphere("xnes", 300), on_sphere("pibb", 200)
 
 
 XNES_SETTINGS = (
@@ -73,12 +78,6 @@ XNES_SETTINGS = (
     xnes("ipop", restarts="ipop"),  # not stacked: a restart changes the population
     xnes("diverges", eta_mu=1e300),
 )
-
-
-def pibb(key, **options):
-    extra = {k: options.pop(k) for k in ("stop_below",) if k in options}
-    return Setting(key=key, task="sphere", task_options={"dim": 5}, optimizer="pibb", optimizer_options=options,
-                   initial_mean=1.0, initial_std=0.5, iterations=200, repetitions=4, **extra)
 
 
 PIBB_SETTINGS = (
@@ -104,53 +103,47 @@ def _jobs(settings):
     return [new_job(settings, i, r) for i, s in enumerate(settings) for r in range(s.repetitions)]
 
 
-def test_stacked_pgpe_repetitions_end_where_each_alone_ends_bit_for_bit():
-    together, alone = _jobs(PGPE_SETTINGS), _jobs(PGPE_SETTINGS)
-    rows = advance(together, PGPE_SETTINGS, 3, on_divergence="stop")  # the first update only sets the baselines
-    rows += advance(together, PGPE_SETTINGS, 1000, on_divergence="stop")
-    rows_alone = [row for job in alone for row in advance([job], PGPE_SETTINGS, 1000, on_divergence="stop")]
-    assert sorted(rows) == sorted(rows_alone)
+def _advanced_both_ways(settings, rounds=(3,)) -> tuple[list, list]:
+    """Every job advanced to its end together (rounds of ``rounds`` iterations, then the rest: the
+    stacks are made and released each round) and each alone; asserts the same rows and states."""
+    together, alone = _jobs(settings), _jobs(settings)
+    rows = [row for n in (*rounds, 10**4) for row in advance(together, settings, n, on_divergence="stop")]
+    rows_alone = [row for job in alone for row in advance([job], settings, 10**4, on_divergence="stop")]
+    assert sorted(map(repr, rows)) == sorted(map(repr, rows_alone))
     for a, b in zip(together, alone):
         assert _state(a) == _state(b)
-    ruled, reached = [j for j in together if j.setting_index == 3], [j for j in together if j.setting_index == 4]
-    assert all(j.optimizer.stop() for j in ruled) and len({j.iteration for j in ruled}) > 1
-    assert all(j.reached_at >= 0 for j in reached) and len({j.reached_at for j in reached}) > 1
-    assert all(j.diverged_at >= 0 for j in together if j.setting_index == 6)
+        assert np.array_equal(getattr(a.optimizer, "last_weights", None), getattr(b.optimizer, "last_weights", None))
+    return together, [j for j in together if j.reached_at >= 0]
+
+
+def _of(jobs, index):
+    return [j for j in jobs if j.setting_index == index]
+
+
+def test_stacked_pgpe_repetitions_end_where_each_alone_ends_bit_for_bit():
+    together, reached = _advanced_both_ways(PGPE_SETTINGS)  # the first update only sets the baselines
+    assert all(j.optimizer.stop() for j in _of(together, 3)) and len({j.iteration for j in _of(together, 3)}) > 1
+    assert reached == _of(together, 4) and len({j.reached_at for j in reached}) > 1
+    assert all(j.diverged_at >= 0 for j in _of(together, 6))
     assert PGPE.stacked([j.optimizer for j in together[:4]]) is not None
     assert PGPE.stacked([j.optimizer for j in together[20:24]]) is None  # update="normalized"
 
 
 @pytest.mark.parametrize("optimizer", ["xnes", "snes"])
 def test_stacked_nes_repetitions_end_where_each_alone_ends_bit_for_bit(optimizer):
-    settings = tuple(dataclasses.replace(s, optimizer=optimizer) for s in XNES_SETTINGS)
-    together, alone = _jobs(settings), _jobs(settings)
-    rows = advance(together, settings, 5, on_divergence="stop")
-    rows += advance(together, settings, 1000, on_divergence="stop")
-    rows_alone = [row for job in alone for row in advance([job], settings, 1000, on_divergence="stop")]
-    assert sorted(rows) == sorted(rows_alone)
-    for a, b in zip(together, alone):
-        assert _state(a) == _state(b)
-    ruled, reached = [j for j in together if j.setting_index == 2], [j for j in together if j.setting_index == 3]
-    assert all(j.optimizer.stop() for j in ruled) and len({j.iteration for j in ruled}) > 1
-    assert all(j.reached_at >= 0 for j in reached) and len({j.reached_at for j in reached}) > 1
-    assert all(j.diverged_at >= 0 for j in together if j.setting_index == 5)
+    together, reached = _advanced_both_ways(tuple(dataclasses.replace(s, optimizer=optimizer) for s in XNES_SETTINGS))
+    assert all(j.optimizer.stop() for j in _of(together, 2)) and len({j.iteration for j in _of(together, 2)}) > 1
+    assert reached == _of(together, 3) and len({j.reached_at for j in reached}) > 1
+    assert all(j.diverged_at >= 0 for j in _of(together, 5))
     cls = type(together[0].optimizer)
     assert cls.stacked([j.optimizer for j in together[:4]]) is not None
     assert cls.stacked([j.optimizer for j in together[16:20]]) is None  # restarts
 
 
 def test_stacked_pibb_repetitions_end_where_each_alone_ends_bit_for_bit():
-    together, alone = _jobs(PIBB_SETTINGS), _jobs(PIBB_SETTINGS)
-    rows = advance(together, PIBB_SETTINGS, 5, on_divergence="stop")
-    rows += advance(together, PIBB_SETTINGS, 1000, on_divergence="stop")
-    rows_alone = [row for job in alone for row in advance([job], PIBB_SETTINGS, 1000, on_divergence="stop")]
-    assert sorted(rows) == sorted(rows_alone)
-    for a, b in zip(together, alone):
-        assert _state(a) == _state(b)
-        assert np.array_equal(a.optimizer.last_weights, b.optimizer.last_weights)
-    ruled, reached = [j for j in together if j.setting_index == 2], [j for j in together if j.setting_index == 3]
-    assert all(j.optimizer.stop() for j in ruled) and len({j.iteration for j in ruled}) > 1
-    assert all(j.reached_at >= 0 for j in reached) and len({j.reached_at for j in reached}) > 1
+    together, reached = _advanced_both_ways(PIBB_SETTINGS)
+    assert all(j.optimizer.stop() for j in _of(together, 2)) and len({j.iteration for j in _of(together, 2)}) > 1
+    assert reached == _of(together, 3) and len({j.reached_at for j in reached}) > 1
     assert PIBB.stacked([j.optimizer for j in together[:4]]) is not None
     assert PIBB.stacked([j.optimizer for j in together[16:20]]) is None  # CEM weights
 
@@ -169,19 +162,9 @@ POWER_SETTINGS = (
 
 
 def test_stacked_power_repetitions_end_where_each_alone_ends_bit_for_bit():
-    together, alone = _jobs(POWER_SETTINGS), _jobs(POWER_SETTINGS)
-    rows = []
-    for _ in range(6):  # rounds of a few iterations: the memories fill, then the stacks take over
-        rows += advance(together, POWER_SETTINGS, 4, on_divergence="stop")
-    rows += advance(together, POWER_SETTINGS, 1000, on_divergence="stop")
-    rows_alone = [row for job in alone for row in advance([job], POWER_SETTINGS, 1000, on_divergence="stop")]
-    assert sorted(rows) == sorted(rows_alone)
-    for a, b in zip(together, alone):
-        assert _state(a) == _state(b)
-        assert np.array_equal(a.optimizer.last_weights, b.optimizer.last_weights)
-    reached, ruled = [j for j in together if j.setting_index == 1], [j for j in together if j.setting_index == 2]
-    assert all(j.reached_at >= 0 for j in reached) and len({j.reached_at for j in reached}) > 1
-    assert all(j.optimizer.stop() == {"maxfevals": 150} and j.iteration == 150 for j in ruled)
+    together, reached = _advanced_both_ways(POWER_SETTINGS, rounds=(4,) * 6)  # the memories fill, then stacks
+    assert reached == _of(together, 1) and len({j.reached_at for j in reached}) > 1
+    assert all(j.optimizer.stop() == {"maxfevals": 150} and j.iteration == 150 for j in _of(together, 2))
     fresh = _jobs(POWER_SETTINGS[:1])
     assert PoWER.stacked([j.optimizer for j in fresh]) is None  # memories still empty
     assert PoWER.stacked([j.optimizer for j in together[:4]]) is not None

@@ -205,7 +205,17 @@ def _stackable(optimizers: list) -> bool:
         or o._asked is not None for o in optimizers)
 
 
-class XNESStack(OptimizerStack):
+class _NESStack(OptimizerStack):
+    """What the NES stacks share: the last ask's ``z`` ``(len(rows), N, d)``, pending with its samples."""
+
+    _z: np.ndarray | None = None
+
+    def _pending_back(self, opt, position: int) -> None:
+        super()._pending_back(opt, position)
+        opt._z = self._z[position].copy()
+
+
+class XNESStack(_NESStack):
     """``XNES`` repetitions as a stack (``search.stacking``): means ``(R, d)``, sigmas ``(R,)``, ``B (R, d, d)``;
     each step of ``XNES.tell`` batched (stacked BLAS products, ``eigh`` and ``slogdet`` give each slice's own bits)."""
 
@@ -215,7 +225,6 @@ class XNESStack(OptimizerStack):
         self.normals_shape = (opts[0].population_size, opts[0].dim)
         self.means, self.Bs = np.stack([o._mean for o in opts]), np.stack([o.B for o in opts])
         self.sigmas = np.array([o.sigma for o in opts])
-        self._z: np.ndarray | None = None
 
     def _sample(self, rows, z: np.ndarray) -> np.ndarray:
         self._z = z  # XNES.ask: x_k = mu + sigma B z_k
@@ -240,28 +249,16 @@ class XNESStack(OptimizerStack):
             drift = (sign > 0) & (logdet != 0.0)
             new_Bs = np.where(drift[:, None, None], new_Bs / np.exp(logdet / d)[:, None, None], new_Bs)
         ok = self.finite_rows(returns, new_means, new_sigmas, new_Bs) & (sign > 0) & (new_sigmas > 0)
-        kept = range(len(rows)) if ok.all() else np.flatnonzero(ok).tolist()
-        if positions is None and ok.all():
-            self.means, self.sigmas, self.Bs = new_means, new_sigmas, new_Bs
-        else:
-            at = [rows[i] for i in kept]
-            self.means[at], self.sigmas[at], self.Bs[at] = new_means[kept], new_sigmas[kept], new_Bs[kept]
-        return ok, [rows[i] for i in kept]
+        self._store(rows, positions, ok, means=new_means, sigmas=new_sigmas, Bs=new_Bs)
+        return ok
 
     def marginal_stds(self, rows) -> np.ndarray:
         """``XNES.std`` of each row: ``sigma sqrt(diag B B^T)``."""
         return self.gather(self.sigmas, rows)[:, None] * np.sqrt(np.add.reduce(self.gather(self.Bs, rows) ** 2, axis=2))
 
-    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
+    def _write_back(self, row: int, opt, copy: bool = False) -> None:
         opt._mean = self.means[row].copy() if copy else self.means[row]
         opt.sigma, opt.B = float(self.sigmas[row]), self.Bs[row].copy() if copy else self.Bs[row]
-        if told:
-            opt.iteration += told
-            if not self.rules:
-                opt.evaluations += told * opt.population_size  # what _told counts with the rules off
-
-    def _pending_back(self, opt, position: int) -> None:
-        opt._asked, opt._z = self._asked[position].copy(), self._z[position].copy()
 
 
 @dataclass(frozen=True)
@@ -363,7 +360,7 @@ class SNES(StoppingRules):
         return opt
 
 
-class SNESStack(OptimizerStack):
+class SNESStack(_NESStack):
     """``SNES`` repetitions as a stack (``search.stacking``): means and stds ``(R, d)``."""
 
     def __init__(self, optimizers: list) -> None:
@@ -371,7 +368,6 @@ class SNESStack(OptimizerStack):
         opts = self.optimizers
         self.normals_shape = (opts[0].population_size, opts[0].dim)
         self.means, self.stds = np.stack([o._mean for o in opts]), np.stack([o._std for o in opts])
-        self._z: np.ndarray | None = None
 
     def _sample(self, rows, z: np.ndarray) -> np.ndarray:
         self._z = z  # SNES.ask: x_k = mu + sigma * z_k
@@ -389,21 +385,9 @@ class SNESStack(OptimizerStack):
             new_means = means + opt.config.eta_mu * stds * (u @ z)[:, 0, :]
             new_stds = stds * np.exp(0.5 * opt.eta_sigma * (u @ (z**2 - 1.0))[:, 0, :])
         ok = self.finite_rows(returns, new_means, new_stds) & (new_stds > 0).all(axis=1)
-        kept = range(len(rows)) if ok.all() else np.flatnonzero(ok).tolist()
-        if positions is None and ok.all():
-            self.means, self.stds = new_means, new_stds
-        else:
-            at = [rows[i] for i in kept]
-            self.means[at], self.stds[at] = new_means[kept], new_stds[kept]
-        return ok, [rows[i] for i in kept]
+        self._store(rows, positions, ok, means=new_means, stds=new_stds)
+        return ok
 
-    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
+    def _write_back(self, row: int, opt, copy: bool = False) -> None:
         opt._mean = self.means[row].copy() if copy else self.means[row]
         opt._std = self.stds[row].copy() if copy else self.stds[row]
-        if told:
-            opt.iteration += told
-            if not self.rules:
-                opt.evaluations += told * opt.population_size  # what _told counts with the rules off
-
-    def _pending_back(self, opt, position: int) -> None:
-        opt._asked, opt._z = self._asked[position].copy(), self._z[position].copy()

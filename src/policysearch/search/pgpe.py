@@ -375,27 +375,19 @@ class PGPEStack(OptimizerStack):
             new_mus, new_sigmas = (np.where(started[:, None], new, old) for new, old in ((new_mus, mus), (new_sigmas, sigmas)))
             new_baselines = np.where(started, new_baselines, average)
         ok = self.finite_rows(returns, new_mus, new_sigmas, new_baselines)  # tell's nonfinite policy, _accept's check
-        kept = range(len(rows)) if ok.all() else np.flatnonzero(ok).tolist()
-        if positions is None and ok.all():
-            self.means, self.stds, self.baselines, self.bests = new_mus, new_sigmas, new_baselines, best
-            self.started = np.ones(self.size, dtype=bool)
-        else:
-            at = [rows[i] for i in kept]
-            self.means[at], self.stds[at], self.baselines[at] = new_mus[kept], new_sigmas[kept], new_baselines[kept]
-            self.bests[at], self.started[at] = best[kept], True
-        return ok, [rows[i] for i in kept]
+        self._store(rows, positions, ok, means=new_mus, stds=new_sigmas, baselines=new_baselines, bests=best,
+                    started=np.ones(len(rows), dtype=bool))
+        return ok
 
     def marginal_stds(self, rows) -> np.ndarray:
         return self.gather(self.stds, rows)
 
-    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
+    def _write_back(self, row: int, opt, copy: bool = False) -> None:
         mu, sigma = self.means[row], self.stds[row]
         opt.distribution = DiagonalGaussian._trusted(mu.copy() if copy else mu, sigma.copy() if copy else sigma)
-        if told:
+        if self.started[row]:  # b and m are set (before, None)
             opt.baseline, opt.best = float(self.baselines[row]), float(self.bests[row])
-            opt.iteration += told
-            if not self.rules:
-                opt.evaluations += told * 2 * self.config.n_pairs  # what _told counts with the rules off
 
     def _pending_back(self, opt, position: int) -> None:
-        opt._asked, opt._eps = self._asked[position].copy(), self._eps[position].copy()
+        super()._pending_back(opt, position)
+        opt._eps = self._eps[position].copy()

@@ -216,29 +216,18 @@ class PolicyGradientStack(OptimizerStack):
         means, stds = self.gather(self.means, None if every else rows), self.gather(self.stds, None if every else rows)
         new_means, new_stds, grads = _stacked_update(self.config, means, stds, thetas, returns)
         ok = self.finite_rows(returns, new_means, new_stds)  # tell's nonfinite policy, _accept's check
-        if every and ok.all():
-            self.means, self.stds, kept = new_means, new_stds, range(len(rows))
-        else:
-            kept = np.flatnonzero(ok).tolist()
-            self.means[[rows[i] for i in kept]], self.stds[[rows[i] for i in kept]] = new_means[kept], new_stds[kept]
-        for i in kept:
+        for i in self._store(rows, positions, ok, means=new_means, stds=new_stds):
             self._gradients[rows[i]] = grads[i]
-        return ok, [rows[i] for i in kept]
+        return ok
 
     def marginal_stds(self, rows) -> np.ndarray:
         return self.gather(self.stds, rows)
 
-    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
-        mean, std = self.means[row], self.stds[row]
+    def _write_back(self, row: int, opt, copy: bool = False) -> None:
+        mean, std, gradient = self.means[row], self.stds[row], self._gradients[row]
         opt.distribution = DiagonalGaussian._trusted(mean.copy() if copy else mean, std.copy() if copy else std)
-        if told:
-            opt.last_gradient = self._gradients[row].copy() if copy else self._gradients[row]
-            opt.iteration += told
-            if not self.rules:
-                opt.evaluations += told * self.config.n_samples  # what _told counts with the rules off
-
-    def _pending_back(self, opt, position: int) -> None:
-        opt._asked = self._asked[position].copy()
+        if gradient is not None:
+            opt.last_gradient = gradient.copy() if copy else gradient
 
 
 def _scores(cfg: PolicyGradientConfig, diff: np.ndarray, std: np.ndarray) -> np.ndarray:

@@ -25,13 +25,12 @@ def draw_normals(rngs: list, shape: tuple) -> np.ndarray:
 
 
 class OptimizerStack:
-    """The bookkeeping of every stack (module docstring). A subclass implements ``_sample(rows, z)``
-    (the asked samples ``(len(rows), N, d)``; rows None: all, in order), ``normals_shape`` (the shape
-    of one row's draws), ``marginal_stds(rows)`` (each row's optimizer's ``std``, ``(len(rows), d)``; rows None:
-    all), ``_update(rows, positions, returns)`` (``(ok (len(rows),) bool, updated rows)``:
-    its new state stored for the updated rows; positions None: every row, as asked) and
-    ``_write_back(row, optimizer, told)`` (the row's state into its optimizer, ``told`` tells
-    since the last write-back), and keeps the asked samples' companions for ``_pending_back``."""
+    """The bookkeeping of every stack (module docstring). A subclass sets ``normals_shape`` (the shape
+    of one row's draws) and implements ``_sample(rows, z)`` (the asked samples ``(len(rows), N, d)``;
+    rows None: all, in order), ``marginal_stds(rows)`` (each row's optimizer's ``std``, ``(len(rows), d)``),
+    ``_update(rows, positions, returns)`` (``ok (len(rows),)`` bool, the new state kept by ``_store``;
+    positions None: every row, as asked) and ``_write_back(row, optimizer, copy)`` (the row's arrays
+    into its optimizer); ``_pending_back`` adds what an asked sample brings besides itself."""
 
     normals_shape: tuple
 
@@ -58,31 +57,55 @@ class OptimizerStack:
         updated, False for one left as it was."""
         positions = [self._asked_at[row] for row in rows]
         every = rows == positions == list(range(self.size))  # every row, as asked: no gathers
-        ok, updated = self._update(rows, None if every else positions, returns)
+        ok = self._update(rows, None if every else positions, returns)
+        updated = [rows[i] for i in np.flatnonzero(ok).tolist()]
         for row in updated:
             self._told[row] += 1
         self._pending.difference_update(updated)
         if self.rules:  # each row's rules read its state now: write it back, then let them see the generation
             for i, row in enumerate(rows):
                 if ok[i]:
-                    opt = self.optimizers[row]
-                    self._write_back(row, opt, self._told[row])
-                    self._told[row] = 0
-                    opt._told(returns[i])
+                    self._back(row)
+                    self.optimizers[row]._told(returns[i])
         return ok.tolist()
+
+    def _back(self, row: int, copy: bool = False) -> None:
+        """The row's state and the tells since its last write-back into its optimizer."""
+        opt, told = self.optimizers[row], self._told[row]
+        self._write_back(row, opt, copy)
+        if told:
+            opt.iteration += told
+            if not self.rules:
+                opt.evaluations += told * self._asked.shape[1]  # what _told counts with the rules off
+            self._told[row] = 0
 
     def release(self, rows=None) -> None:
         """Write the state of ``rows`` (None: every live row) back to their optimizers, as copies,
         and drop them from the stack; a row asked and not told keeps its samples pending, as
         after its own ``ask``."""
         for row in sorted(self.live if rows is None else set(rows) & self.live):
-            opt = self.optimizers[row]
-            self._write_back(row, opt, self._told[row], copy=True)
-            self._told[row] = 0
+            self._back(row, copy=True)
             if row in self._pending:
-                self._pending_back(opt, self._asked_at[row])
+                self._pending_back(self.optimizers[row], self._asked_at[row])
                 self._pending.discard(row)
             self.live.discard(row)
+
+    def _pending_back(self, opt, position: int) -> None:
+        """A row asked and not told: its samples back to its optimizer, as its own ``ask`` left them."""
+        opt._asked = self._asked[position].copy()
+
+    def _store(self, rows: list[int], positions, ok: np.ndarray, **arrays: np.ndarray) -> list[int]:
+        """Keep the new state ``arrays`` (attribute name -> ``(len(rows), ...)``) of the rows updated
+        (``ok``): the arrays themselves where every row was, else in place; returns their indices into ``rows``."""
+        if positions is None and ok.all():
+            for name, new in arrays.items():
+                setattr(self, name, new)
+            return list(range(len(rows)))
+        kept = np.flatnonzero(ok).tolist()
+        at = [rows[i] for i in kept]
+        for name, new in arrays.items():
+            getattr(self, name)[at] = new[kept]
+        return kept
 
     @staticmethod
     def gather(array: np.ndarray, rows: list[int] | None) -> np.ndarray:

@@ -10,10 +10,9 @@ from policysearch.search.gaussian import FullGaussian
 from policysearch.search.stacking import OptimizerStack
 
 
-class PIBBStack(OptimizerStack):
-    """``PIBB`` repetitions (exponential weighting) as a stack (``search.stacking``): means ``(R, d)``
-    and Cholesky factors ``(R, d, d)``; each step of ``PIBB.tell`` batched. A covariance whose
-    factorisation needs jitter (or fails) leaves its row to its own ``tell``."""
+class _FullGaussianStack(OptimizerStack):
+    """The repetitions of a ``WeightedMLSearch`` (a ``FullGaussian`` each): means ``(R, d)``, Cholesky
+    factors ``(R, d, d)`` and each row's last sample weights."""
 
     def __init__(self, optimizers: list) -> None:
         super().__init__(optimizers)
@@ -23,11 +22,22 @@ class PIBBStack(OptimizerStack):
         self.factors = np.stack([o.distribution.cholesky for o in opts])
         self._weights: list = [None] * self.size
 
-    def _sample(self, rows, z: np.ndarray) -> np.ndarray:
+    def _sample(self, rows, z: np.ndarray) -> np.ndarray:  # FullGaussian.sample's mu + z A^T
         return self.gather(self.means, rows)[:, None, :] + z @ self.gather(self.factors, rows).transpose(0, 2, 1)
 
     def marginal_stds(self, rows) -> np.ndarray:
         return np.sqrt(np.add.reduce(self.gather(self.factors, rows) ** 2, axis=2))  # FullGaussian.std
+
+    def _write_back(self, row: int, opt, copy: bool = False) -> None:
+        mean_, factor, weights = self.means[row], self.factors[row], self._weights[row]
+        opt.distribution = FullGaussian._trusted(mean_.copy() if copy else mean_, factor.copy() if copy else factor)
+        if weights is not None:
+            opt.last_weights = weights.copy() if copy else weights
+
+
+class PIBBStack(_FullGaussianStack):
+    """``PIBB`` repetitions (exponential weighting) as a stack; each step of ``PIBB.tell`` batched. A
+    covariance whose factorisation needs jitter (or fails) leaves its row to its own ``tell``."""
 
     def _update(self, rows: list[int], positions, returns: np.ndarray):
         cfg, sel = self.config, None if positions is None else rows
@@ -53,27 +63,9 @@ class PIBBStack(OptimizerStack):
         ok = (self.finite_rows(returns, new_means, cov, symmetric, weights) & np.isfinite(total) & (total > 0)
               & (weights >= 0).all(axis=1))
         new_factors = _factors_without_jitter(symmetric, ok)
-        kept = range(len(rows)) if ok.all() else np.flatnonzero(ok).tolist()
-        if positions is None and ok.all():
-            self.means, self.factors = new_means, new_factors
-        else:
-            at = [rows[i] for i in kept]
-            self.means[at], self.factors[at] = new_means[kept], new_factors[kept]
-        for i in kept:
+        for i in self._store(rows, positions, ok, means=new_means, factors=new_factors):
             self._weights[rows[i]] = weights[i]
-        return ok, [rows[i] for i in kept]
-
-    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
-        mean_, factor = self.means[row], self.factors[row]
-        opt.distribution = FullGaussian._trusted(mean_.copy() if copy else mean_, factor.copy() if copy else factor)
-        if told:
-            opt.last_weights = self._weights[row].copy() if copy else self._weights[row]
-            opt.iteration += told
-            if not self.rules:
-                opt.evaluations += told * self.config.n_samples  # what _told counts with the rules off
-
-    def _pending_back(self, opt, position: int) -> None:
-        opt._asked = self._asked[position].copy()
+        return ok
 
 
 def _exponential_pibb_weights(returns: np.ndarray, eliteness: float) -> np.ndarray:
@@ -105,25 +97,14 @@ def _rowwise_factors(symmetric: np.ndarray, ok: np.ndarray) -> np.ndarray:
     return factors
 
 
-class PoWERStack(OptimizerStack):
-    """``PoWER`` repetitions as a stack: means ``(R, d)``, the (constant) factors ``(R, d, d)`` and the
-    full memories of the best ``n_best`` rollouts ``(R, n_best, d)``, ``(R, n_best)``."""
+class PoWERStack(_FullGaussianStack):
+    """``PoWER`` repetitions as a stack, with the (constant) factors and the full memories of the best
+    ``n_best`` rollouts ``(R, n_best, d)``, ``(R, n_best)``."""
 
     def __init__(self, optimizers: list) -> None:
         super().__init__(optimizers)
-        opts = self.optimizers
-        self.normals_shape = (self.config.n_samples, opts[0].distribution.dim)
-        self.means = np.stack([o.distribution.mean for o in opts])
-        self.factors = np.stack([o.distribution.cholesky for o in opts])
-        self.memory_thetas = np.stack([o.memory_thetas for o in opts])
-        self.memory_returns = np.stack([o.memory_returns for o in opts])
-        self._weights: list = [None] * self.size
-
-    def _sample(self, rows, z: np.ndarray) -> np.ndarray:
-        return self.gather(self.means, rows)[:, None, :] + z @ self.gather(self.factors, rows).transpose(0, 2, 1)
-
-    def marginal_stds(self, rows) -> np.ndarray:
-        return np.sqrt(np.add.reduce(self.gather(self.factors, rows) ** 2, axis=2))  # FullGaussian.std
+        self.memory_thetas = np.stack([o.memory_thetas for o in self.optimizers])
+        self.memory_returns = np.stack([o.memory_returns for o in self.optimizers])
 
     def _update(self, rows: list[int], positions, returns: np.ndarray):
         sel, n_best = None if positions is None else rows, self.config.n_best
@@ -138,30 +119,18 @@ class PoWERStack(OptimizerStack):
             weights = _exponential_weights(memory_returns, self.config.beta)
             new_means = means + (weights[:, None, :] @ (memory_thetas - means[:, None, :]))[:, 0, :]
         ok = self.finite_rows(returns, new_means)  # tell's nonfinite policy, the mean's check (Sigma is constant)
-        kept = range(len(rows)) if ok.all() else np.flatnonzero(ok).tolist()
-        if positions is None and ok.all():
-            self.means, self.memory_thetas, self.memory_returns = new_means, memory_thetas, memory_returns
-        else:
-            at = [rows[i] for i in kept]
-            self.means[at], self.memory_thetas[at], self.memory_returns[at] = (
-                new_means[kept], memory_thetas[kept], memory_returns[kept])
+        kept = self._store(rows, positions, ok, means=new_means, memory_thetas=memory_thetas,
+                           memory_returns=memory_returns)
         for i in kept:
             self._weights[rows[i]] = weights[i]
-        return ok, [rows[i] for i in kept]
+        return ok
 
-    def _write_back(self, row: int, opt, told: int, copy: bool = False) -> None:
-        mean_ = self.means[row].copy() if copy else self.means[row]
-        opt.distribution = FullGaussian._trusted(mean_, opt.distribution.cholesky)  # the factor is constant
-        if told:
-            thetas, returns = self.memory_thetas[row], self.memory_returns[row]
-            opt.memory_thetas, opt.memory_returns = (thetas.copy(), returns.copy()) if copy else (thetas, returns)
-            opt.last_weights = self._weights[row].copy() if copy else self._weights[row]
-            opt.iteration += told
-            if not self.rules:
-                opt.evaluations += told * self.config.n_samples  # what _told counts with the rules off
-
-    def _pending_back(self, opt, position: int) -> None:
-        opt._asked = self._asked[position].copy()
+    def _write_back(self, row: int, opt, copy: bool = False) -> None:
+        factor = opt.distribution.cholesky  # constant: PoWER._refit keeps it, and so _constant_cov's cache
+        super()._write_back(row, opt, copy)
+        opt.distribution = FullGaussian._trusted(opt.distribution.mean, factor)
+        thetas, returns = self.memory_thetas[row], self.memory_returns[row]
+        opt.memory_thetas, opt.memory_returns = (thetas.copy(), returns.copy()) if copy else (thetas, returns)
 
 
 def _exponential_weights(returns: np.ndarray, beta: float) -> np.ndarray:
