@@ -264,3 +264,27 @@ def test_a_covariance_that_needs_jitter_leaves_the_pibb_stack_for_its_own_tell()
     factors = _factors_without_jitter(np.stack([good, singular, 3.0 * good]), ok)
     assert ok.tolist() == [True, False, True]
     assert np.array_equal(factors[0], np.linalg.cholesky(good)) and np.array_equal(factors[2], np.linalg.cholesky(3 * good))
+
+
+class LearnAndReport:
+    """The sphere, learned from a discounted return and reported as the plain one (``(N, 2)`` returns)."""
+
+    deterministic, dim = True, 3
+
+    def evaluate(self, thetas, rng=None):
+        cost = np.sum(thetas**2, axis=1)
+        return np.stack([-0.9 * cost, -cost + 0.1 * thetas[:, 0]], axis=1)
+
+
+@pytest.mark.parametrize("optimizer", ["policy-gradient", "pgpe", "xnes", "pibb"])
+def test_a_stack_learns_from_column_0_and_reports_column_1_as_each_alone(optimizer):
+    setting = (Setting(key="two-columns", task="sphere", task_options={"dim": 3}, optimizer=optimizer,
+                       optimizer_options={"n_samples": 8} if optimizer in ("policy-gradient", "pibb") else {},
+                       initial_mean=1.0, initial_std=0.3, iterations=25, repetitions=3),)
+    tasks = {0: LearnAndReport()}
+    together, alone = _jobs(setting), _jobs(setting)
+    rows = advance(together, setting, 25, tasks=tasks)
+    rows_alone = [row for job in alone for row in advance([job], setting, 25, tasks=tasks)]
+    assert sorted(rows) == sorted(rows_alone) and len(rows) == 75
+    for a, b in zip(together, alone):
+        assert _state(a) == _state(b) and a.best_return == b.best_return

@@ -188,7 +188,7 @@ def test_the_rules_resume_bit_for_bit_through_json(name):
 
 @pytest.mark.parametrize("name", ["pgpe", "policy-gradient"])
 def test_batched_tells_give_the_same_stops_as_single_ones(name, tmp_path):
-    """The runner tells a setting's repetitions in one batch (tell_many): the rules see the same
+    """The runner tells a setting's repetitions in one batch (a stack, search.stacking): the rules see the same
     returns as one tell each, so the same repetitions stop at the same iteration."""
     from policysearch.experiments.jobs import new_job, advance
 
