@@ -231,7 +231,8 @@ def _tell_stack(stack, members: list, settings, rows: list, on_divergence: str, 
     (best sample, stop rule, tell, metric row) for all of them at once. A row the stack cannot
     update (non-finite returns or state) leaves it and is told alone, as ``_tell_all`` would."""
     setting, block = settings[members[0][1].setting_index], np.stack([mine for *_, mine in members])
-    learning, reported = (block, block) if block.ndim == 2 else (block[:, :, 0], block[:, :, 1])  # learning_and_reported
+    # learning_and_reported, row by row
+    learning, reported = (block, block) if block.ndim == 2 else (block[:, :, 0], block[:, :, 1])
     with np.errstate(invalid="ignore"):
         tops = np.maximum.reduce(reported, axis=1).tolist()
     telling = []

@@ -372,7 +372,8 @@ class PGPEStack(OptimizerStack):
             new_mus, new_sigmas = _stepped(self.config, mus, sigmas, mu_steps, sigma_steps, floors)
             new_baselines = BASELINE_DECAY * b + (1 - BASELINE_DECAY) * average
         if not started.all():  # PyBrain: the first update only sets the baseline
-            new_mus, new_sigmas = (np.where(started[:, None], new, old) for new, old in ((new_mus, mus), (new_sigmas, sigmas)))
+            kept = started[:, None]
+            new_mus, new_sigmas = np.where(kept, new_mus, mus), np.where(kept, new_sigmas, sigmas)
             new_baselines = np.where(started, new_baselines, average)
         ok = self.finite_rows(returns, new_mus, new_sigmas, new_baselines)  # tell's nonfinite policy, _accept's check
         self._store(rows, positions, ok, means=new_mus, stds=new_sigmas, baselines=new_baselines, bests=best,

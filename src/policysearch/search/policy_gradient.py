@@ -207,8 +207,8 @@ class PolicyGradientStack(OptimizerStack):
         self.stds = np.stack([o.distribution.std for o in self.optimizers])
         self._gradients: list = [None] * self.size  # each row's last gradient
 
-    def _sample(self, rows, z: np.ndarray) -> np.ndarray:
-        return self.gather(self.means, rows)[:, None, :] + self.gather(self.stds, rows)[:, None, :] * z  # DiagonalGaussian.sample
+    def _sample(self, rows, z: np.ndarray) -> np.ndarray:  # DiagonalGaussian.sample's mu + sigma z
+        return self.gather(self.means, rows)[:, None, :] + self.gather(self.stds, rows)[:, None, :] * z
 
     def _update(self, rows: list[int], positions, returns: np.ndarray):
         every = positions is None
