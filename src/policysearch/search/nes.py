@@ -373,9 +373,6 @@ class SNESStack(_NESStack):
         self._z = z  # SNES.ask: x_k = mu + sigma * z_k
         return self.gather(self.means, rows)[:, None, :] + self.gather(self.stds, rows)[:, None, :] * z
 
-    def marginal_stds(self, rows) -> np.ndarray:
-        return self.gather(self.stds, rows)
-
     def _update(self, rows: list[int], positions, returns: np.ndarray):
         sel, opt = None if positions is None else rows, self.optimizers[0]
         means, stds = self.gather(self.means, sel), self.gather(self.stds, sel)

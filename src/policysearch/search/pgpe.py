@@ -380,9 +380,6 @@ class PGPEStack(OptimizerStack):
                     started=np.ones(len(rows), dtype=bool))
         return ok
 
-    def marginal_stds(self, rows) -> np.ndarray:
-        return self.gather(self.stds, rows)
-
     def _write_back(self, row: int, opt, copy: bool = False) -> None:
         mu, sigma = self.means[row], self.stds[row]
         opt.distribution = DiagonalGaussian._trusted(mu.copy() if copy else mu, sigma.copy() if copy else sigma)

@@ -220,9 +220,6 @@ class PolicyGradientStack(OptimizerStack):
             self._gradients[rows[i]] = grads[i]
         return ok
 
-    def marginal_stds(self, rows) -> np.ndarray:
-        return self.gather(self.stds, rows)
-
     def _write_back(self, row: int, opt, copy: bool = False) -> None:
         mean, std, gradient = self.means[row], self.stds[row], self._gradients[row]
         opt.distribution = DiagonalGaussian._trusted(mean.copy() if copy else mean, std.copy() if copy else std)

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from policysearch._validation import all_finite
+
 
 def draw_normals(rngs: list, shape: tuple) -> np.ndarray:
     """``(len(rngs), *shape)`` standard normals, row ``i`` the draws of ``rngs[i].standard_normal(shape)``."""
@@ -27,7 +29,7 @@ def draw_normals(rngs: list, shape: tuple) -> np.ndarray:
 class OptimizerStack:
     """The bookkeeping of every stack (module docstring). A subclass sets ``normals_shape`` (the shape
     of one row's draws) and implements ``_sample(rows, z)`` (the asked samples ``(len(rows), N, d)``;
-    rows None: all, in order), ``marginal_stds(rows)`` (each row's optimizer's ``std``, ``(len(rows), d)``),
+    rows None: all, in order), ``marginal_stds(rows)`` where its state is not ``stds (R, d)``,
     ``_update(rows, positions, returns)`` (``ok (len(rows),)`` bool, the new state kept by ``_store``;
     positions None: every row, as asked) and ``_write_back(row, optimizer, copy)`` (the row's arrays
     into its optimizer); ``_pending_back`` adds what an asked sample brings besides itself."""
@@ -90,6 +92,10 @@ class OptimizerStack:
                 self._pending.discard(row)
             self.live.discard(row)
 
+    def marginal_stds(self, rows) -> np.ndarray:
+        """Each row's optimizer's ``std`` ``(len(rows), d)``: a diagonal stack's ``stds`` (others override)."""
+        return self.gather(self.stds, rows)
+
     def _pending_back(self, opt, position: int) -> None:
         """A row asked and not told: its samples back to its optimizer, as its own ``ask`` left them."""
         opt._asked = self._asked[position].copy()
@@ -115,8 +121,6 @@ class OptimizerStack:
     @staticmethod
     def finite_rows(*arrays: np.ndarray) -> np.ndarray:
         """``(R,)`` bool: which rows of the ``(R, ...)`` arrays are finite throughout (one fast test first)."""
-        from policysearch._validation import all_finite
-
         if all(all_finite(a) for a in arrays):
             return np.ones(arrays[0].shape[0], dtype=bool)
         ok = np.ones(arrays[0].shape[0], dtype=bool)
